@@ -1,0 +1,68 @@
+"""The job configuration: one pydantic model shared by the CLI, the API and
+the worker (validation lives here so every entry point agrees)."""
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from .boards import BoardSpec, parse_board
+from .errors import BoardSpecError
+
+DEFAULT_LENSMODEL = "LENSMODEL_OPENCV8"
+
+
+class SubsetConfig(BaseModel):
+    """Best-image-subset search (papers.md part B)."""
+
+    model_config = ConfigDict(extra="forbid")
+    method: Literal["none", "mcm", "mcm+det", "exhaustive", "auto"] = "mcm+det"
+    r: int = Field(250, ge=1, le=100_000)
+    n_min: int | None = Field(None, ge=2)
+    n_max: int | None = Field(None, ge=2)
+    seed: int = 0
+    objective: Literal["mean", "median", "trimmed_mean", "robust"] = "robust"
+
+
+class CalibrationConfig(BaseModel):
+    """Everything a calibration job needs besides its images."""
+
+    model_config = ConfigDict(extra="forbid")
+    mode: Literal["mono", "stereo"] = "mono"
+    board: str
+    lensmodel: str = DEFAULT_LENSMODEL
+    backend: Literal["mrcal", "opencv"] = "mrcal"
+    station: str | None = Field(None, max_length=200)
+    camera_serials: list[str] = Field(default_factory=list, max_length=2)
+    subset: SubsetConfig = Field(default_factory=lambda: SubsetConfig(method="none"))
+    # quality (papers.md part A): pixel-noise prior, working distance, gates
+    sigma_px: float | None = Field(None, gt=0)
+    working_distance_m: float | None = Field(None, gt=0)
+    gates: dict[str, float] = Field(default_factory=dict)
+    # corners-only input (no images): the imager size (width, height)
+    imagersize: tuple[int, int] | None = None
+    seed: int = 0
+
+    @field_validator("board")
+    @classmethod
+    def _board_ok(cls, v: str) -> str:
+        parse_board(v)  # raises BoardSpecError (a ValueError) -> validation error
+        return v
+
+    @field_validator("lensmodel")
+    @classmethod
+    def _lensmodel_ok(cls, v: str) -> str:
+        import mrcal
+
+        try:
+            mrcal.lensmodel_num_params(v)
+        except Exception:
+            raise ValueError(f"unknown lens model {v!r}") from None
+        return v
+
+    @property
+    def board_spec(self) -> BoardSpec:
+        return parse_board(self.board)
+
+
+__all__ = ["CalibrationConfig", "SubsetConfig", "BoardSpecError", "DEFAULT_LENSMODEL"]
