@@ -1,0 +1,7 @@
+"""Stereo self-calibration of the relative orientation (papers.md part A).
+
+Entry point: ``calib.selfcal.rig.selfcal_rig``.
+"""
+from .rig import selfcal_rig
+
+__all__ = ["selfcal_rig"]
