@@ -1,0 +1,75 @@
+"""The FastAPI app factory."""
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+import anyio
+from fastapi import FastAPI
+
+from store import open_data_dir
+from store.gc import collect_garbage
+
+from .errors import install_error_handlers
+from .routes import calibrations, health, models, reports
+from .settings import Settings
+
+log = logging.getLogger(__name__)
+
+# upload temp dirs older than this are leftovers of a crashed server
+STALE_UPLOAD_SECONDS = 3600
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the app for ``settings`` (default: from the environment). The
+    database is migrated and stale upload temp files are removed at start."""
+    settings = settings or Settings()
+    conn, blobs = open_data_dir(settings.data_dir)
+    conn.close()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        _clean_stale_uploads(settings)
+        await anyio.to_thread.run_sync(_collect_garbage, settings)
+        yield
+
+    app = FastAPI(title="calsvc", version="0.1.0", summary="Camera calibration service",
+                  openapi_url="/api/v1/openapi.json", docs_url="/api/v1/docs", redoc_url=None,
+                  lifespan=lifespan)
+    app.state.settings = settings
+    app.state.blobs = blobs
+    install_error_handlers(app)
+    app.include_router(health.router)
+    app.include_router(calibrations.router)
+    app.include_router(models.router)
+    app.include_router(reports.router)
+    return app
+
+
+def _collect_garbage(settings: Settings) -> None:
+    conn, blobs = open_data_dir(settings.data_dir, apply_migrations=False)
+    try:
+        rep = collect_garbage(conn, blobs, older_than_seconds=STALE_UPLOAD_SECONDS)
+        if rep.files_removed or rep.tmp_removed:
+            log.info("gc: removed %d orphan blob(s), %d bytes, %d temp file(s)",
+                     rep.files_removed, rep.bytes_removed, rep.tmp_removed)
+    except Exception:  # never keep the service from starting
+        log.exception("blob garbage collection failed")
+    finally:
+        conn.close()
+
+
+def _clean_stale_uploads(settings: Settings) -> None:
+    root = settings.upload_tmp_dir
+    if not root.is_dir():
+        return
+    cutoff = time.time() - STALE_UPLOAD_SECONDS
+    for d in root.iterdir():
+        try:
+            if d.stat().st_mtime < cutoff:
+                shutil.rmtree(d, ignore_errors=True)
+        except FileNotFoundError:
+            pass

@@ -1,0 +1,153 @@
+"""The ``calsvc`` console script: serve, worker, migrate, and (from their
+own modules, imported lazily) calibrate and demo. Every command takes
+``--data-dir`` (env CALSVC_DATA_DIR, default ./var)."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from types import ModuleType
+
+from .settings import Settings
+
+_PLUGGED = {"calibrate": "service.cli_calibrate", "demo": "service.cli_demo"}
+
+
+def _data_dir_arg(p: argparse.ArgumentParser) -> None:
+    try:
+        p.add_argument("--data-dir", type=Path, default=None,
+                       help="data dir (database + blobs); env CALSVC_DATA_DIR, default ./var")
+    except argparse.ArgumentError:
+        pass  # the plugged-in module declared it already
+
+
+def _settings(args: argparse.Namespace, **overrides: object) -> Settings:
+    s = Settings()
+    upd = {k: v for k, v in overrides.items() if v is not None}
+    if getattr(args, "data_dir", None) is not None:
+        upd["data_dir"] = args.data_dir
+    return s.model_copy(update=upd) if upd else s
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="calsvc", description="camera calibration service")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    sp = sub.add_parser("serve", help="run the API with N worker processes")
+    _data_dir_arg(sp)
+    sp.add_argument("--host", default=None, help="listen address (env CALSVC_HOST, default 127.0.0.1)")
+    sp.add_argument("--port", type=int, default=None, help="listen port (env CALSVC_PORT, default 8000)")
+    sp.add_argument("--workers", type=int, default=None, help="worker processes (env CALSVC_WORKERS, default 2)")
+    sp.set_defaults(func=cmd_serve)
+
+    wp = sub.add_parser("worker", help="run one worker process (claims and runs jobs)")
+    _data_dir_arg(wp)
+    wp.add_argument("--max-jobs", type=int, default=None, help="exit after this many jobs")
+    wp.set_defaults(func=cmd_worker)
+
+    mp = sub.add_parser("migrate", help="apply database migrations")
+    _data_dir_arg(mp)
+    mp.set_defaults(func=cmd_migrate)
+
+    for name, modname in _PLUGGED.items():
+        mod = _try_import(modname)
+        if mod is not None and hasattr(mod, "add_parser") and hasattr(mod, "run"):
+            sub_p = mod.add_parser(sub)
+            if sub_p is None:
+                sub_p = sub.choices[name]
+            _data_dir_arg(sub_p)
+            sub_p.set_defaults(func=mod.run)
+        else:
+            np_ = sub.add_parser(name, help=f"({modname} is not available in this build)")
+            _data_dir_arg(np_)
+            np_.add_argument("rest", nargs=argparse.REMAINDER)
+            np_.set_defaults(func=lambda a, m=modname, n=name: _missing(n, m))
+    return p
+
+
+def _try_import(modname: str) -> ModuleType | None:
+    try:
+        return importlib.import_module(modname)
+    except ImportError as e:
+        if e.name != modname:  # the module exists but is broken: say so
+            print(f"calsvc: warning: cannot import {modname}: {e}", file=sys.stderr)
+        return None
+
+
+def _missing(name: str, modname: str) -> int:
+    print(f"calsvc: error: the '{name}' command is not available ({modname} is missing)", file=sys.stderr)
+    return 2
+
+
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from store import connect, db_path
+    from store.migrate import migrate
+
+    s = _settings(args)
+    conn = connect(db_path(s.data_dir))
+    try:
+        done = migrate(conn)
+    finally:
+        conn.close()
+    print(f"applied {done}" if done else "database is up to date")
+    return 0
+
+
+def _worker_options(s: Settings, parent_pid: int | None = None):
+    from worker.options import WorkerOptions
+
+    return WorkerOptions(data_dir=s.data_dir, lease_seconds=s.lease_seconds, poll_seconds=s.poll_seconds,
+                         reconcile_seconds=max(0.5, min(s.lease_seconds / 2, 5.0)), parent_pid=parent_pid,
+                         detect_threads=s.detect_threads)
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from worker.loop import Worker
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
+    w = Worker(_worker_options(_settings(args)))
+    w.install_signal_handlers()
+    w.run(max_jobs=args.max_jobs)
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from worker.supervisor import Supervisor
+
+    from .app import create_app
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s serve[%(process)d] %(levelname)s %(message)s")
+    s = _settings(args, host=args.host, port=args.port, workers=args.workers)
+    s = s.model_copy(update={"require_workers": s.workers > 0})
+    app = create_app(s)  # migrates before any worker starts
+    sup = Supervisor(s.workers, _worker_options(s, parent_pid=os.getpid()))
+    # uvicorn re-raises SIGTERM after its graceful shutdown; with a Python
+    # handler installed that no longer kills us before the workers are stopped.
+    signal.signal(signal.SIGTERM, lambda signum, frame: None)
+    sup.start()
+    try:
+        uvicorn.run(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5)
+    except KeyboardInterrupt:  # uvicorn re-raises the SIGINT it handled gracefully
+        pass
+    finally:
+        t0 = time.monotonic()
+        sup.stop()
+        logging.info("workers stopped in %.1f s", time.monotonic() - t0)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    rc = args.func(args)
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

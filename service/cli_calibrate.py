@@ -1,0 +1,402 @@
+"""``calsvc calibrate``: run the calibration pipeline on local files, no server.
+
+Contract (kept stable, acceptance checks rely on it): with ``--json`` the
+result document (``calib.pipeline`` docstring) is printed to stdout as ONE
+JSON document and nothing else goes to stdout; progress and messages go to
+stderr. ``--out DIR`` writes ``camera-0.cameramodel`` (and
+``camera-1.cameramodel`` for stereo), ``result.json`` and ``report.html``.
+Exit status: 0 success, 1 calibration error (``CalibError``: too few views,
+bad images, ...), 2 bad command line or configuration.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import glob
+import json
+import os
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
+SUBSET_METHODS = ("none", "mcm", "mcm+det", "exhaustive", "auto")
+
+
+class UsageError(Exception):
+    """A problem with the command line (exit status 2)."""
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``calibrate`` on an ``argparse`` subparsers object."""
+    p = subparsers.add_parser(
+        "calibrate",
+        help="calibrate from local images (or a corners.vnl file), without a server",
+        description=__doc__.split("\n\n")[0].replace("``", ""),
+    )
+    p.add_argument("images", nargs="*", metavar="IMAGE",
+                   help="image files, directories or glob patterns (mono)")
+    p.add_argument("--board", required=True, help="board string, e.g. chessboard:9x6:0.025")
+    p.add_argument("--lensmodel", default=None, help="mrcal lens model (default LENSMODEL_OPENCV8)")
+    p.add_argument("--backend", choices=("mrcal", "opencv"), default="mrcal")
+    p.add_argument("--json", action="store_true", help="print the result document as JSON to stdout")
+    p.add_argument("--out", metavar="DIR", help="write camera-N.cameramodel, result.json, report.html here")
+    p.add_argument("--no-report", action="store_true", help="with --out: skip report.html")
+    p.add_argument("--data-dir", default=os.environ.get("CALSVC_DATA_DIR", "./var"),
+                   help="data directory (env CALSVC_DATA_DIR; unused by calibrate, accepted everywhere)")
+    st = p.add_argument_group("stereo")
+    st.add_argument("--cam0", nargs="+", metavar="GLOB_OR_DIR", help="camera-0 images (stereo)")
+    st.add_argument("--cam1", nargs="+", metavar="GLOB_OR_DIR", help="camera-1 images (stereo)")
+    ss = p.add_argument_group("subset search")
+    ss.add_argument("--subset", choices=SUBSET_METHODS, default=None, help="best-subset search (default none)")
+    ss.add_argument("--subset-r", type=int, default=None, metavar="N", help="Monte-Carlo subsets r")
+    ss.add_argument("--seed", type=int, default=None, metavar="N", help="random seed (subset search, solver)")
+    co = p.add_argument_group("corners input")
+    co.add_argument("--corners", metavar="FILE", help="mrcal corners.vnl file instead of images")
+    co.add_argument("--imagersize", nargs=2, type=int, metavar=("W", "H"), help="imager size for --corners")
+    q = p.add_argument_group("quality")
+    q.add_argument("--sigma-px", type=float, default=None, help="pixel-noise prior (px, 1 sigma)")
+    q.add_argument("--working-distance", type=float, default=None, metavar="M",
+                   help="working distance (m) for the uncertainty figures")
+    q.add_argument("--gate", action="append", default=[], metavar="NAME=VALUE",
+                   help="pass/fail gate, repeatable, e.g. --gate mpe_px=0.5")
+    p.add_argument("--station", default=None, help="station id recorded in the config")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``calsvc calibrate``; returns the process exit status."""
+    from calib.errors import CalibError
+
+    t0 = time.perf_counter()
+    try:
+        config = build_config(args)
+        images = None if args.corners else collect_images(args)
+    except UsageError as e:
+        _err(f"error: {e}")
+        return 2
+    except CalibError as e:
+        _err(f"error: {e.code}: {e.message}")
+        return 2
+
+    progress = _no_progress if args.quiet else _StderrProgress()
+    try:
+        # stdout is reserved for the JSON document: anything a library prints
+        # while the pipeline runs (C code included) is sent to stderr
+        with _stdout_to_stderr():
+            result = _run_pipeline(args, config, images, progress)
+    except CalibError as e:
+        _err(f"error: {e.code}: {e.message}")
+        return 1
+    t_solve = time.perf_counter() - t0
+
+    if args.out:
+        try:
+            with _stdout_to_stderr():
+                _write_outputs(Path(args.out), result, images, report=not args.no_report)
+        except OSError as e:
+            _err(f"error: cannot write to {args.out}: {e}")
+            return 1
+
+    if args.json:
+        sys.stdout.write(json.dumps(jsonable(result.document), allow_nan=False) + "\n")
+    else:
+        sys.stdout.write(summary_text(result.document))
+    sys.stdout.flush()
+    if not args.quiet:
+        _err(f"done in {time.perf_counter() - t0:.2f} s (pipeline {t_solve:.2f} s)")
+    return 0
+
+
+def build_config(args: argparse.Namespace):
+    """The CalibrationConfig the flags describe. Raises UsageError."""
+    from pydantic import ValidationError
+
+    from calib.config import CalibrationConfig
+
+    stereo = bool(args.cam0 or args.cam1)
+    if stereo and not (args.cam0 and args.cam1):
+        raise UsageError("stereo needs both --cam0 and --cam1")
+    if stereo and args.images:
+        raise UsageError("give images either as IMAGE... (mono) or with --cam0/--cam1 (stereo), not both")
+    if args.corners and (args.images or stereo):
+        raise UsageError("--corners replaces the images: do not give images as well")
+    if args.corners and not args.imagersize:
+        raise UsageError("--corners needs --imagersize W H")
+    if not (args.corners or args.images or stereo):
+        raise UsageError("no input: give IMAGE... (files, directories or globs), --cam0/--cam1, or --corners")
+    cfg: dict[str, Any] = {"board": args.board, "backend": args.backend,
+                           "mode": "stereo" if stereo else "mono"}
+    if args.lensmodel:
+        cfg["lensmodel"] = args.lensmodel
+    subset: dict[str, Any] = {"method": args.subset or "none"}
+    if args.subset_r is not None:
+        subset["r"] = args.subset_r
+    if args.seed is not None:
+        subset["seed"] = args.seed
+        cfg["seed"] = args.seed
+    cfg["subset"] = subset
+    if args.sigma_px is not None:
+        cfg["sigma_px"] = args.sigma_px
+    if args.working_distance is not None:
+        cfg["working_distance_m"] = args.working_distance
+    if args.gate:
+        cfg["gates"] = parse_gates(args.gate)
+    if args.imagersize:
+        cfg["imagersize"] = tuple(args.imagersize)
+    if args.station:
+        cfg["station"] = args.station
+    try:
+        return CalibrationConfig(**cfg)
+    except ValidationError as e:
+        msgs = "; ".join(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors())
+        raise UsageError(f"invalid configuration: {msgs}") from None
+
+
+def parse_gates(items: list[str]) -> dict[str, float]:
+    """["mpe_px=0.5", ...] -> {"mpe_px": 0.5}. Raises UsageError."""
+    gates: dict[str, float] = {}
+    for it in items:
+        name, sep, value = it.partition("=")
+        if not sep or not name.strip():
+            raise UsageError(f"--gate {it!r}: expected NAME=VALUE")
+        try:
+            gates[name.strip()] = float(value)
+        except ValueError:
+            raise UsageError(f"--gate {it!r}: {value!r} is not a number") from None
+    return gates
+
+
+def expand_inputs(items: list[str]) -> list[Path]:
+    """Files, directories (their image files, sorted) and glob patterns ->
+    image paths in order, duplicates removed. Raises UsageError for an
+    item that matches nothing."""
+    out: list[Path] = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES)
+            if not found:
+                raise UsageError(f"{it}: directory holds no image files ({', '.join(sorted(IMAGE_SUFFIXES))})")
+            out += found
+        elif p.is_file():
+            out.append(p)
+        elif glob.has_magic(it):
+            found = sorted(Path(f) for f in glob.glob(it) if Path(f).is_file())
+            if not found:
+                raise UsageError(f"{it}: pattern matches no files")
+            out += found
+        else:
+            raise UsageError(f"{it}: no such file or directory")
+    seen: set[Path] = set()
+    uniq = []
+    for f in out:
+        r = f.resolve()
+        if r not in seen:
+            seen.add(r)
+            uniq.append(f)
+    return uniq
+
+
+def _image_inputs(paths: list[Path]) -> list:
+    """ImageInput per path, named by base name (by the path when base names
+    collide, so per-image results stay distinguishable)."""
+    from calib.types import ImageInput
+
+    names = [p.name for p in paths]
+    dup = {n for n in names if names.count(n) > 1}
+    out = []
+    for p in paths:
+        try:
+            data = p.read_bytes()
+        except OSError as e:
+            raise UsageError(f"{p}: cannot read: {e.strerror}") from None
+        out.append(ImageInput(name=str(p) if p.name in dup else p.name, data=data))
+    return out
+
+
+def collect_images(args: argparse.Namespace) -> list[list]:
+    """Per camera, the ImageInput list (stereo: paired index by index)."""
+    if not (args.cam0 or args.cam1):
+        return [_image_inputs(expand_inputs(args.images))]
+    c0, c1 = _image_inputs(expand_inputs(args.cam0)), _image_inputs(expand_inputs(args.cam1))
+    pairs = _pair([i.name for i in c0], [i.name for i in c1])
+    a0, a1 = [], []
+    for i0, i1 in pairs:
+        if i0 is None or i1 is None:
+            alone = c0[i0].name if i0 is not None else c1[i1].name
+            _err(f"warning: {alone} has no partner image in the other camera; left out")
+            continue
+        a0.append(c0[i0])
+        a1.append(c1[i1])
+    if not a0:
+        raise UsageError("no image pairs between --cam0 and --cam1")
+    return [a0, a1]
+
+
+def _pair(names0: list[str], names1: list[str]) -> list[tuple[int | None, int | None]]:
+    try:
+        from calib.stereo import pair_files
+    except ImportError:
+        pair_files = None
+    if pair_files is not None:
+        return pair_files(names0, names1)
+    # by sorted order (inputs are already sorted per directory / pattern)
+    n = min(len(names0), len(names1))
+    return ([(i, i) for i in range(n)] + [(i, None) for i in range(n, len(names0))]
+            + [(None, j) for j in range(n, len(names1))])
+
+
+def _run_pipeline(args: argparse.Namespace, config, images, progress):
+    from calib.pipeline import run_pipeline, run_pipeline_from_observations
+
+    if images is not None:
+        return run_pipeline(config, images, progress)
+    try:
+        views = read_corners_file(Path(args.corners), config)
+    except UsageError as e:
+        from calib.errors import ConfigError
+
+        raise ConfigError(str(e)) from None
+    return run_pipeline_from_observations(config, [views], progress)
+
+
+def read_corners_file(path: Path, config) -> list:
+    """The views in a corners.vnl file (calib.corners_vnl.read_corners_vnl),
+    each given config.imagersize. Raises UsageError when unreadable,
+    CalibError (CornersFileError) when malformed."""
+    from calib.corners_vnl import read_corners_vnl
+
+    try:
+        text = path.read_text(encoding="ascii", errors="replace")
+    except OSError as e:
+        raise UsageError(f"{path}: cannot read: {e.strerror}") from None
+    size = tuple(config.imagersize) if config.imagersize else None
+    return read_corners_vnl(text if "\n" in text else text + "\n", config.board_spec, size)
+
+
+def _write_outputs(out: Path, result, images: list[list] | None, report: bool = True) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for i, cam in enumerate(result.cameras):
+        model = cam.model
+        if model is not None:
+            model.write(str(out / f"camera-{i}.cameramodel"))
+    (out / "result.json").write_text(json.dumps(jsonable(result.document), indent=1, allow_nan=False) + "\n")
+    if report:
+        render_report = _import_render_report()
+
+        imgs = {(ci, im.name): im.data for ci, cam in enumerate(images or []) for im in cam if im.data}
+        t = time.perf_counter()
+        (out / "report.html").write_text(render_report(result, imgs), encoding="utf-8")
+        _err(f"report written in {time.perf_counter() - t:.2f} s: {out / 'report.html'}")
+
+
+def _import_render_report():
+    try:
+        from report.render import render_report
+    except ModuleNotFoundError as e:
+        if e.name != "report":
+            raise
+        # `report` is not (yet) in pyproject's package list, so an installed
+        # calsvc cannot import it from outside the checkout: use the checkout
+        sys.path.append(str(Path(__file__).resolve().parent.parent))
+        from report.render import render_report
+    return render_report
+
+
+def summary_text(doc: dict[str, Any]) -> str:
+    """A few human lines about the result (stdout without --json)."""
+    lines = []
+    for i, c in enumerate(doc.get("cameras") or []):
+        k = c.get("intrinsics") or []
+        lines.append(f"camera {i}: {c.get('lensmodel')}  rms {c.get('rms_px', float('nan')):.4f} px  "
+                     f"images {len(c.get('images_used') or [])} used, {len(c.get('images_rejected') or [])} rejected")
+        if len(k) >= 4:
+            lines.append(f"  fx {k[0]:.3f}  fy {k[1]:.3f}  cx {k[2]:.3f}  cy {k[3]:.3f}  (px)")
+        for r in c.get("images_rejected") or []:
+            lines.append(f"  rejected {r.get('image')}: {r.get('reason')}")
+        v = (c.get("quality") or {}).get("verdict")
+        if isinstance(v, dict):
+            lines.append(f"  verdict: {'PASS' if v.get('pass') else 'FAIL'}")
+    st = doc.get("stereo")
+    if isinstance(st, dict) and "baseline_m" in st:
+        lines.append(f"stereo: baseline {st['baseline_m'] * 1000:.2f} mm  rms {st.get('rms_px', float('nan')):.4f} px")
+    sub = doc.get("subset")
+    if isinstance(sub, dict):
+        lines.append(f"subset ({sub.get('method')}): e_all {sub.get('e_all_px')} px -> e_chosen "
+                     f"{sub.get('e_chosen_px')} px, dropped {[d.get('image') for d in sub.get('dropped') or []]}")
+    return "\n".join(lines) + "\n"
+
+
+def jsonable(o: Any) -> Any:
+    """The document with numpy values as Python ones and NaN/inf as None
+    (strict JSON: every parser reads it)."""
+    import math
+
+    import numpy as np
+
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return jsonable(o.tolist())
+    if isinstance(o, np.generic):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _err(msg: str) -> None:
+    print(f"calsvc calibrate: {msg}", file=sys.stderr, flush=True)
+
+
+def _no_progress(stage: str, done: int, total: int) -> None:  # noqa: ARG001
+    return None
+
+
+class _StderrProgress:
+    """Prints one line per stage when it completes (and the start of a stage)."""
+
+    def __init__(self) -> None:
+        self._t = time.perf_counter()
+        self._stage: str | None = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if stage != self._stage:
+            self._stage = stage
+            self._t = time.perf_counter()
+        if total and done >= total:
+            _err(f"{stage}: {done}/{total} in {time.perf_counter() - self._t:.2f} s")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (``python -m service.cli_calibrate``), same flags."""
+    parser = argparse.ArgumentParser(prog="calsvc")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    args = parser.parse_args(["calibrate", *(sys.argv[1:] if argv is None else argv)])
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

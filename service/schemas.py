@@ -1,0 +1,77 @@
+"""Response schemas of the API (what the OpenAPI document shows)."""
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class Progress(BaseModel):
+    stage: str | None = Field(None, description="pipeline stage: load, detect, solve, report, ...")
+    done: int | None = None
+    total: int | None = None
+
+
+class JobError(BaseModel):
+    code: str
+    message: str
+    detail: Any = None
+
+
+class Links(BaseModel):
+    self: str
+    events: str
+    report: str
+    models: list[str] = Field(default_factory=list)
+
+
+class Job(BaseModel):
+    id: str
+    status: Status
+    mode: Literal["mono", "stereo"]
+    input: Literal["images", "corners"]
+    station: str | None = None
+    camera_serials: list[str] = Field(default_factory=list)
+    attempts: int
+    max_attempts: int
+    progress: Progress
+    created_at: str = Field(description="ISO 8601 UTC")
+    updated_at: str
+    started_at: str | None = None
+    finished_at: str | None = None
+    images: list[int] = Field(description="number of uploaded images per camera")
+    config: dict[str, Any]
+    error: JobError | None = None
+    result: dict[str, Any] | None = Field(None, description="the result document, once succeeded")
+    links: Links
+
+
+class JobSummary(BaseModel):
+    id: str
+    status: Status
+    mode: str
+    station: str | None = None
+    camera_serials: list[str] = Field(default_factory=list)
+    attempts: int
+    created_at: str
+    updated_at: str
+    error: JobError | None = None
+    links: Links
+
+
+class JobPage(BaseModel):
+    items: list[JobSummary]
+    next_cursor: str | None = Field(None, description="pass as ?cursor= for the next page; null on the last")
+
+
+class Accepted(BaseModel):
+    id: str
+    status: Status
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    workers: int
+    schema_version: int

@@ -1,0 +1,46 @@
+"""Service settings, from ``CALSVC_*`` environment variables (pydantic-settings).
+Build them in the app factory / CLI (``Settings()``), never at import time.
+Every field carries a description: it is the documentation of the setting."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="CALSVC_", extra="ignore")
+
+    data_dir: Path = Field(Path("./var"), description="Data dir: the SQLite database and the blob directory.")
+    host: str = Field("127.0.0.1", description="`calsvc serve` listen address.")
+    port: int = Field(8000, ge=0, le=65535, description="`calsvc serve` listen port.")
+    workers: int = Field(2, ge=0, le=64, description="Worker processes started by `calsvc serve`.")
+    max_upload_bytes: int = Field(2 * 1024**3, ge=1024,
+                                  description="Largest accepted request body in bytes; larger answers 413.")
+    max_file_bytes: int = Field(256 * 1024**2, ge=1024, description="Largest accepted single file in bytes (413).")
+    max_files: int = Field(2000, ge=1, description="Most files accepted in one upload.")
+    max_config_bytes: int = Field(1024**2, ge=1024, description="Largest `config` form field in bytes.")
+    lease_seconds: float = Field(30.0, gt=0,
+                                 description="Job lease; a worker silent this long loses its job to the reconciler.")
+    poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")
+    max_attempts: int = Field(3, ge=1, description="Claims of a job before it fails with worker_lost.")
+    sse_poll_seconds: float = Field(0.25, gt=0, description="How often the events stream checks the job.")
+    sse_keepalive_seconds: float = Field(15.0, gt=0, description="Keep-alive comment interval of the events stream.")
+    detect_threads: int | None = Field(None, ge=1, description="Corner-detection threads per worker (default: CPUs).")
+    require_workers: bool = Field(False, description="/healthz answers 503 until a worker process is alive "
+                                                     "(set by `calsvc serve` when it starts workers).")
+
+    @property
+    def db_file(self) -> Path:
+        from store import db_path
+
+        return db_path(self.data_dir)
+
+    @property
+    def blob_dir(self) -> Path:
+        return self.data_dir / "blobs"
+
+    @property
+    def upload_tmp_dir(self) -> Path:
+        return self.data_dir / "tmp" / "uploads"

@@ -1,0 +1,180 @@
+"""Turning a received upload into a queued job: validate the config and the
+file set, decode each image once to check it, move the files into the blob
+store and create the job with its inputs in ONE transaction. On any error
+nothing becomes visible (no job row; the blob files already moved are
+content-addressed and harmless, and unreferenced ones are collectable)."""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import sqlite3
+from dataclasses import dataclass
+from typing import Any
+
+import PIL.Image
+from pydantic import ValidationError
+
+from calib.config import CalibrationConfig
+from calib.corners_vnl import CornersFileError, read_corners_vnl
+from calib.errors import ImageError
+from calib import imageio
+from calib.imageio import decode_gray
+from store.blobs import BlobStore
+from store.jobs import IdempotencyConflict, NewInput, NewJob, create_job
+
+from .errors import ApiError
+from .pairing import pair_files
+from .upload import Upload, UploadedFile, fsync_file
+
+FILE_FIELDS = {"images", "cam0", "cam1", "corners"}
+TEXT_FIELDS = {"config"}
+
+
+@dataclass(frozen=True)
+class Submitted:
+    job_id: str
+    created: bool
+
+
+def parse_config(upload: Upload) -> CalibrationConfig:
+    text = upload.fields.get("config")
+    if text is None:
+        raise ApiError(422, "invalid_config", "missing form field 'config' (calibration config JSON)")
+    try:
+        return CalibrationConfig.model_validate_json(text)
+    except ValidationError as e:
+        errors = json.loads(e.json(include_url=False, include_context=False))
+        first = errors[0] if errors else {}
+        where = ".".join(str(p) for p in first.get("loc", [])) or "config"
+        raise ApiError(422, "invalid_config", f"config.{where}: {first.get('msg', 'invalid')}", errors) from None
+
+
+def camera_file_lists(config: CalibrationConfig, upload: Upload) -> tuple[str, list[list[UploadedFile]]]:
+    """(input kind, files per camera) for the config's mode; stereo lists are
+    returned paired index by index. Raises ApiError 422 on a wrong file set."""
+    images, cam0, cam1, corners = (upload.files_of(f) for f in ("images", "cam0", "cam1", "corners"))
+    if corners:
+        if images or cam0 or cam1 or len(corners) != 1:
+            raise ApiError(422, "invalid_request", "send exactly one 'corners' file and no images with it")
+        if config.imagersize is None:
+            raise ApiError(422, "invalid_config", "corners input needs config.imagersize [width, height]")
+        if config.mode != "mono":
+            raise ApiError(422, "invalid_request", "corners input is supported for mono jobs only")
+        return "corners", [corners]
+    if config.mode == "mono":
+        if cam0 or cam1:
+            raise ApiError(422, "invalid_request", "mono jobs take files in 'images' (cam0/cam1 are for stereo)")
+        if not images:
+            raise ApiError(422, "invalid_request", "no images: send files in the 'images' field")
+        return "images", [images]
+    if images:
+        raise ApiError(422, "invalid_request", "stereo jobs take files in 'cam0' and 'cam1', not 'images'")
+    if not cam0 or not cam1:
+        raise ApiError(422, "invalid_request", "stereo jobs need files in both 'cam0' and 'cam1'")
+    try:
+        pairs = pair_files([f.name for f in cam0], [f.name for f in cam1])
+    except ValueError as e:
+        raise ApiError(422, "unpaired_images", str(e),
+                       {"cam0": len(cam0), "cam1": len(cam1)}) from None
+    return "images", [[cam0[i] for i, _ in pairs], [cam1[j] for _, j in pairs]]
+
+
+def check_images(cams: list[list[UploadedFile]]) -> list[list[tuple[int, int]]]:
+    """Decode every image once; (width, height) per file. 422 naming the
+    file for a non-image / corrupt file, 422 for mixed sizes in a camera."""
+    sizes: list[list[tuple[int, int]]] = []
+    for ci, files in enumerate(cams):
+        cam_sizes = []
+        for f in files:
+            _refuse_huge(f, ci)
+            try:
+                gray = decode_gray(f.tmp_path.read_bytes(), f.name)
+            except ImageError as e:
+                raise ApiError(422, "invalid_image", e.message, {"image": f.name, "camera": ci}) from None
+            cam_sizes.append((int(gray.shape[1]), int(gray.shape[0])))
+            del gray
+        distinct = sorted(set(cam_sizes))
+        if len(distinct) > 1:
+            by_size: dict[str, list[str]] = {}
+            for f, (w, h) in zip(files, cam_sizes):
+                by_size.setdefault(f"{w}x{h}", []).append(f.name)
+            raise ApiError(422, "mixed_image_sizes",
+                           f"camera {ci}: images of {len(distinct)} different sizes "
+                           f"({', '.join(by_size)}); all images of a camera must have one size",
+                           {"camera": ci, "sizes": by_size})
+        sizes.append(cam_sizes)
+    return sizes
+
+
+def check_corners(f: UploadedFile, config: CalibrationConfig) -> None:
+    """Parse an uploaded corners.vnl once; 422 naming the problem if malformed."""
+    try:
+        text = f.tmp_path.read_bytes().decode("ascii")
+    except UnicodeDecodeError:
+        raise ApiError(422, "invalid_corners", f"{f.name}: corners file is not ASCII text", {"file": f.name}) from None
+    try:
+        views = read_corners_vnl(io.StringIO(text), config.board_spec, config.imagersize)
+    except CornersFileError as e:
+        raise ApiError(422, "invalid_corners", f"{f.name}: {e.message}", {"file": f.name}) from None
+    if not views:
+        raise ApiError(422, "invalid_corners", f"{f.name}: no views in the corners file", {"file": f.name})
+
+
+def _refuse_huge(f: UploadedFile, camera: int) -> None:
+    """Refuse an image whose header declares more pixels than we decode,
+    before the decoder allocates them (decompression bombs)."""
+    try:
+        with PIL.Image.open(f.tmp_path) as im:
+            w, h = im.size
+    except PIL.Image.DecompressionBombError:
+        raise ApiError(422, "invalid_image", f"{f.name}: image too large (declared size over "
+                       f"{PIL.Image.MAX_IMAGE_PIXELS} pixels)", {"image": f.name, "camera": camera}) from None
+    except Exception:  # not a format Pillow knows: the decoder will judge it
+        return
+    if w * h > imageio.MAX_PIXELS:
+        raise ApiError(422, "invalid_image", f"{f.name}: image {w}x{h} is too large (maximum "
+                       f"{imageio.MAX_PIXELS // 1_000_000} Mpixel)", {"image": f.name, "camera": camera})
+
+
+def request_digest(config_text: str, kind: str, cams: list[list[UploadedFile]]) -> str:
+    """What makes two submissions "the same request" for Idempotency-Key:
+    the config text and the files' (camera, name, sha256), boundary-free."""
+    h = hashlib.sha256(config_text.encode())
+    for ci, files in enumerate(cams):
+        for f in files:
+            h.update(f"\n{kind}:{ci}:{f.name}:{f.sha256}".encode())
+    return h.hexdigest()
+
+
+def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_attempts: int,
+           idempotency_key: str | None = None, idempotency_scope: str = "",
+           station: str | None = None) -> Submitted:
+    """Validate ``upload`` and create its job (blocking; run in a thread)."""
+    config = parse_config(upload)
+    kind, cams = camera_file_lists(config, upload)
+    if kind == "images":
+        sizes = check_images(cams)
+    else:
+        check_corners(cams[0][0], config)
+        sizes = [[(None, None)]]
+    inputs: list[NewInput] = []
+    for ci, files in enumerate(cams):
+        for idx, (f, (w, h)) in enumerate(zip(files, sizes[ci])):
+            fsync_file(f.tmp_path)
+            blobs.adopt(f.tmp_path, f.sha256)
+            inputs.append(NewInput(camera=ci, idx=idx, kind="image" if kind == "images" else "corners",
+                                   name=f.name, sha256=f.sha256, size_bytes=f.size, width=w, height=h))
+    cfg: dict[str, Any] = config.model_dump(mode="json")
+    job = NewJob(mode=config.mode, input_kind=kind, config=cfg, inputs=inputs,
+                 station=station if station is not None else config.station,
+                 camera_serials=list(config.camera_serials), max_attempts=max_attempts,
+                 idempotency_scope=idempotency_scope, idempotency_key=idempotency_key,
+                 request_sha256=request_digest(upload.fields["config"], kind, cams) if idempotency_key else None)
+    try:
+        job_id, created = create_job(conn, job)
+    except IdempotencyConflict as e:
+        raise ApiError(409, "idempotency_conflict",
+                       "this Idempotency-Key was already used with a different request",
+                       {"job_id": e.job_id}) from None
+    return Submitted(job_id, created)

@@ -1,0 +1,246 @@
+"""Streaming multipart/form-data receiver: file parts go straight to temp
+files on the data-dir filesystem (sha256 computed on the way), small text
+fields are kept in memory up to a cap. The whole body is never in memory,
+and the size limit is enforced while the bytes arrive (413 at the first
+byte over it, not after)."""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+from python_multipart.exceptions import FormParserError
+from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.requests import ClientDisconnect, Request
+
+from .errors import ApiError
+
+# After the limit is hit we keep reading (and discarding) up to this much more
+# so the client finishes sending and can read our 413; beyond it we just close.
+DRAIN_CAP_BYTES = 256 * 1024 * 1024
+
+
+@dataclass
+class UploadedFile:
+    """One received file part: ``name`` is the client's file name, sanitised,
+    for display only (never used as a path)."""
+
+    field: str
+    name: str
+    tmp_path: Path
+    sha256: str = ""
+    size: int = 0
+
+
+@dataclass
+class Upload:
+    fields: dict[str, str]
+    files: list[UploadedFile]
+    tmp_dir: Path
+    body_bytes: int = 0
+
+    def cleanup(self) -> None:
+        shutil.rmtree(self.tmp_dir, ignore_errors=True)
+
+    def files_of(self, field_name: str) -> list[UploadedFile]:
+        return [f for f in self.files if f.field == field_name]
+
+
+def too_large(limit: int) -> ApiError:
+    return ApiError(413, "payload_too_large", f"request body exceeds the limit of {limit} bytes",
+                    {"max_upload_bytes": limit}, headers={"Connection": "close"})
+
+
+def safe_name(raw: str, fallback: str) -> str:
+    """A display name from a client file name: basename only, no control
+    characters, at most 200 characters."""
+    base = re.split(r"[\\/]", raw)[-1]
+    base = "".join(ch for ch in base if ch.isprintable()).strip()
+    return base[:200] or fallback
+
+
+class _Receiver:
+    def __init__(self, tmp_dir: Path, file_fields: set[str], text_fields: set[str],
+                 max_files: int, max_field_bytes: int, max_file_bytes: int) -> None:
+        self.tmp_dir = tmp_dir
+        self.max_file_bytes = max_file_bytes
+        self.file_fields, self.text_fields = file_fields, text_fields
+        self.max_files, self.max_field_bytes = max_files, max_field_bytes
+        self.fields: dict[str, str] = {}
+        self.files: list[UploadedFile] = []
+        self._hname = b""
+        self._hval = b""
+        self._disposition = b""
+        self._field = ""
+        self._text: bytearray | None = None
+        self._file: UploadedFile | None = None
+        self._fh: BinaryIO | None = None
+        self._hash: "hashlib._Hash | None" = None
+        self.error: ApiError | None = None
+
+    def callbacks(self) -> dict:
+        return {"on_part_begin": self.on_part_begin, "on_part_data": self.on_part_data,
+                "on_part_end": self.on_part_end, "on_header_field": self.on_header_field,
+                "on_header_value": self.on_header_value, "on_header_end": self.on_header_end,
+                "on_headers_finished": self.on_headers_finished}
+
+    def on_part_begin(self) -> None:
+        self._disposition, self._text, self._file = b"", None, None
+
+    def on_header_field(self, data: bytes, start: int, end: int) -> None:
+        self._hname += data[start:end]
+
+    def on_header_value(self, data: bytes, start: int, end: int) -> None:
+        self._hval += data[start:end]
+
+    def on_header_end(self) -> None:
+        if self._hname.lower() == b"content-disposition":
+            self._disposition = self._hval
+        self._hname, self._hval = b"", b""
+
+    def on_headers_finished(self) -> None:
+        _, opts = parse_options_header(self._disposition)
+        if b"name" not in opts:
+            raise _Reject(ApiError(422, "invalid_request", "multipart part without a field name"))
+        self._field = opts[b"name"].decode("utf-8", "replace")
+        if b"filename" in opts:
+            if self._field not in self.file_fields:
+                raise _Reject(ApiError(422, "invalid_request",
+                                       f"unexpected file field {self._field!r}; expected one of "
+                                       f"{sorted(self.file_fields)}", {"field": self._field}))
+            if len(self.files) >= self.max_files:
+                raise _Reject(ApiError(413, "too_many_files", f"more than {self.max_files} files in one upload",
+                                       {"max_files": self.max_files}, headers={"Connection": "close"}))
+            idx = len(self.files)
+            name = safe_name(opts[b"filename"].decode("utf-8", "replace"), f"{self._field}-{idx}")
+            self._file = UploadedFile(self._field, name, self.tmp_dir / f"{idx:05d}.part")
+            self._fh = open(self._file.tmp_path, "wb")
+            self._hash = hashlib.sha256()
+        else:
+            if self._field not in self.text_fields:
+                raise _Reject(ApiError(422, "invalid_request", f"unexpected form field {self._field!r}",
+                                       {"field": self._field}))
+            self._text = bytearray()
+
+    def on_part_data(self, data: bytes, start: int, end: int) -> None:
+        chunk = data[start:end]
+        if self._file is not None:
+            assert self._fh is not None and self._hash is not None
+            self._fh.write(chunk)
+            self._hash.update(chunk)
+            self._file.size += len(chunk)
+            if self._file.size > self.max_file_bytes:
+                raise _Reject(ApiError(413, "file_too_large", f"file {self._file.name!r} exceeds the per-file "
+                                       f"limit of {self.max_file_bytes} bytes",
+                                       {"file": self._file.name, "max_file_bytes": self.max_file_bytes},
+                                       headers={"Connection": "close"}))
+        elif self._text is not None:
+            if len(self._text) + len(chunk) > self.max_field_bytes:
+                raise _Reject(ApiError(413, "field_too_large",
+                                       f"form field {self._field!r} exceeds {self.max_field_bytes} bytes"))
+            self._text.extend(chunk)
+
+    def on_part_end(self) -> None:
+        if self._file is not None:
+            assert self._fh is not None and self._hash is not None
+            self._fh.close()
+            self._fh = None
+            self._file.sha256 = self._hash.hexdigest()
+            self.files.append(self._file)
+            self._file = None
+        elif self._text is not None:
+            if self._field in self.fields:
+                raise _Reject(ApiError(422, "invalid_request", f"form field {self._field!r} given twice"))
+            try:
+                self.fields[self._field] = self._text.decode("utf-8")
+            except UnicodeDecodeError:
+                raise _Reject(ApiError(422, "invalid_request", f"form field {self._field!r} is not UTF-8")) from None
+            self._text = None
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+class _Reject(Exception):
+    def __init__(self, err: ApiError) -> None:
+        self.err = err
+
+
+async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int, max_files: int,
+                            max_field_bytes: int, file_fields: set[str], text_fields: set[str],
+                            max_file_bytes: int | None = None) -> Upload:
+    """Receive the request body into an :class:`Upload` (temp dir under
+    ``tmp_root``; the caller must ``cleanup()`` it). Raises ApiError: 413
+    over ``max_bytes`` / ``max_files`` / ``max_file_bytes``, 415 when not multipart, 422 for
+    malformed bodies or unexpected fields, 400 on client disconnect."""
+    ctype, params = parse_options_header(request.headers.get("content-type", ""))
+    if ctype != b"multipart/form-data":
+        raise ApiError(415, "unsupported_media_type", "expected a multipart/form-data body")
+    boundary = params.get(b"boundary")
+    if not boundary:
+        raise ApiError(422, "invalid_request", "multipart body without a boundary")
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > max_bytes:
+        await _drain(request, min(int(declared), DRAIN_CAP_BYTES))
+        raise too_large(max_bytes)
+
+    tmp_dir = tmp_root / uuid.uuid4().hex
+    tmp_dir.mkdir(parents=True)
+    rcv = _Receiver(tmp_dir, file_fields, text_fields, max_files, max_field_bytes,
+                    max_file_bytes if max_file_bytes is not None else max_bytes)
+    parser = MultipartParser(boundary, rcv.callbacks())
+    total = 0
+    upload = Upload(rcv.fields, rcv.files, tmp_dir)
+    try:
+        try:
+            async for chunk in request.stream():
+                total += len(chunk)
+                if total > max_bytes:
+                    rcv.close()
+                    await _drain(request, DRAIN_CAP_BYTES)
+                    raise too_large(max_bytes)
+                parser.write(chunk)
+            parser.finalize()
+        except _Reject as r:
+            rcv.close()
+            await _drain(request, DRAIN_CAP_BYTES)
+            raise r.err from None
+        except FormParserError as e:
+            raise ApiError(422, "invalid_request", f"malformed multipart body: {e}") from None
+        except ClientDisconnect:
+            raise ApiError(400, "client_disconnected", "the client went away during the upload") from None
+        if rcv._file is not None or rcv._text is not None:
+            raise ApiError(422, "invalid_request", "multipart body ended inside a part")
+    except BaseException:
+        rcv.close()
+        upload.cleanup()
+        raise
+    upload.body_bytes = total
+    return upload
+
+
+async def _drain(request: Request, cap: int) -> None:
+    """Read and discard the rest of the body, at most ``cap`` bytes."""
+    n = 0
+    try:
+        async for chunk in request.stream():
+            n += len(chunk)
+            if n > cap:
+                return
+    except Exception:
+        return
+
+
+def fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

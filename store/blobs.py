@@ -1,0 +1,105 @@
+"""Content-addressed file store: ``DATA_DIR/blobs/ab/abcdef...`` keyed by
+the sha256 of the content. Writes are atomic (temp file in the same
+directory, fsync, rename), so a reader never sees a partial blob and a crash
+leaves at most a stray ``*.tmp`` file."""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import uuid
+from pathlib import Path
+from typing import BinaryIO
+
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+CHUNK = 1 << 20
+
+
+class BlobStore:
+    """Blobs under ``root`` (usually DATA_DIR/blobs)."""
+
+    def __init__(self, root: Path | str) -> None:
+        self.root = Path(root)
+        self.tmp_dir = self.root / "tmp"
+
+    def path(self, sha256: str) -> Path:
+        """Where the blob with this hex digest lives (it may not exist)."""
+        if not _HEX64.match(sha256):
+            raise ValueError(f"not a sha256 hex digest: {sha256!r}")
+        return self.root / sha256[:2] / sha256[2:]
+
+    def exists(self, sha256: str) -> bool:
+        return self.path(sha256).is_file()
+
+    def put_bytes(self, data: bytes) -> str:
+        """Store ``data``; return its sha256 hex digest. Idempotent."""
+        sha = hashlib.sha256(data).hexdigest()
+        if self.exists(sha):
+            os.utime(self.path(sha))  # as in adopt(): spare it from garbage collection
+            return sha
+        tmp = self.new_tmp_path()
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        self.adopt(tmp, sha)
+        return sha
+
+    def put_stream(self, src: BinaryIO) -> tuple[str, int]:
+        """Copy a file object in 1 MiB chunks; return (sha256, size)."""
+        tmp = self.new_tmp_path()
+        h = hashlib.sha256()
+        size = 0
+        with open(tmp, "wb") as f:
+            while chunk := src.read(CHUNK):
+                h.update(chunk)
+                f.write(chunk)
+                size += len(chunk)
+            f.flush()
+            os.fsync(f.fileno())
+        sha = h.hexdigest()
+        self.adopt(tmp, sha)
+        return sha, size
+
+    def new_tmp_path(self) -> Path:
+        """A fresh temp file path on the blob filesystem (for streamed writes
+        that compute the digest as they go; finish with :meth:`adopt`)."""
+        self.tmp_dir.mkdir(parents=True, exist_ok=True)
+        return self.tmp_dir / f"{uuid.uuid4().hex}.tmp"
+
+    def adopt(self, tmp: Path, sha256: str) -> Path:
+        """Move an fsynced temp file into place as blob ``sha256`` (or drop it
+        when the blob already exists). The caller guarantees the digest."""
+        dest = self.path(sha256)
+        if dest.is_file():
+            tmp.unlink(missing_ok=True)
+            os.utime(dest)  # fresh mtime: garbage collection spares blobs about to be referenced
+            return dest
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp, dest)
+        _fsync_dir(dest.parent)
+        return dest
+
+    def read_bytes(self, sha256: str) -> bytes:
+        return self.path(sha256).read_bytes()
+
+    def open(self, sha256: str) -> BinaryIO:
+        return open(self.path(sha256), "rb")
+
+    def all_digests(self) -> set[str]:
+        """Digests of every blob file on disk (for garbage collection)."""
+        out: set[str] = set()
+        if not self.root.is_dir():
+            return out
+        for d in self.root.iterdir():
+            if d.is_dir() and len(d.name) == 2:
+                out.update(d.name + p.name for p in d.iterdir() if len(p.name) == 62)
+        return out
+
+
+def _fsync_dir(d: Path) -> None:
+    fd = os.open(d, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

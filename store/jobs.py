@@ -1,0 +1,326 @@
+"""Job rows: creation (with their inputs, in one transaction), reads and
+listing, and the worker side of the lifecycle (claim, heartbeat, progress,
+fail, release, reconcile expired leases).
+
+States: queued -> running -> succeeded | failed | cancelled. ``attempts``
+counts claims; a job whose lease expires goes back to queued until
+``max_attempts`` claims were used, then it fails with ``worker_lost``.
+Every worker-side write is conditional on (worker_id, attempt) still owning
+the job, so a worker that lost its lease cannot overwrite its successor.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import sqlite3
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+from .db import write_tx
+
+TERMINAL = ("succeeded", "failed", "cancelled")
+STATUSES = ("queued", "running") + TERMINAL
+
+
+class IdempotencyConflict(Exception):
+    """The Idempotency-Key was used before with a different request."""
+
+    def __init__(self, job_id: str) -> None:
+        super().__init__(f"idempotency key already used for job {job_id} with a different request")
+        self.job_id = job_id
+
+
+@dataclass(frozen=True)
+class NewInput:
+    """One uploaded file already stored as blob ``sha256``."""
+
+    camera: int
+    idx: int
+    kind: str  # "image" | "corners"
+    name: str
+    sha256: str
+    size_bytes: int
+    width: int | None = None
+    height: int | None = None
+
+
+@dataclass
+class NewJob:
+    mode: str
+    input_kind: str
+    config: dict[str, Any]
+    inputs: list[NewInput]
+    station: str | None = None
+    camera_serials: list[str] = field(default_factory=list)
+    max_attempts: int = 3
+    idempotency_scope: str = ""
+    idempotency_key: str | None = None
+    request_sha256: str | None = None
+
+
+@dataclass(frozen=True)
+class Job:
+    id: str
+    status: str
+    mode: str
+    input_kind: str
+    config: dict[str, Any]
+    station: str | None
+    attempts: int
+    max_attempts: int
+    worker_id: str | None
+    lease_expires_at: float | None
+    progress_stage: str | None
+    progress_done: int | None
+    progress_total: int | None
+    error_code: str | None
+    error_message: str | None
+    error_detail: Any
+    created_at: float
+    updated_at: float
+    started_at: float | None
+    finished_at: float | None
+    camera_serials: list[str]
+
+    @property
+    def terminal(self) -> bool:
+        return self.status in TERMINAL
+
+
+def new_job_id() -> str:
+    return uuid.uuid4().hex
+
+
+def create_job(conn: sqlite3.Connection, job: NewJob, now: float | None = None) -> tuple[str, bool]:
+    """Insert the job, its inputs (and their blob rows) and camera serials in
+    ONE transaction. Returns (job id, created). With an idempotency key seen
+    before: the earlier job's id and created=False if the request digest
+    matches, else IdempotencyConflict. The blob files must already exist."""
+    now = time.time() if now is None else now
+    job_id = new_job_id()
+    with write_tx(conn):
+        if job.idempotency_key is not None:
+            row = conn.execute(
+                "SELECT id, request_sha256 FROM jobs WHERE idempotency_scope = ? AND idempotency_key = ?",
+                (job.idempotency_scope, job.idempotency_key)).fetchone()
+            if row is not None:
+                if row["request_sha256"] != job.request_sha256:
+                    raise IdempotencyConflict(row["id"])
+                return row["id"], False
+        conn.execute(
+            "INSERT INTO jobs (id, status, mode, input_kind, config, station, idempotency_scope,"
+            " idempotency_key, request_sha256, max_attempts, created_at, updated_at)"
+            " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station,
+             job.idempotency_scope, job.idempotency_key, job.request_sha256, job.max_attempts, now, now))
+        for inp in job.inputs:
+            conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
+                         " ON CONFLICT (sha256) DO NOTHING", (inp.sha256, inp.size_bytes, now))
+            conn.execute(
+                "INSERT INTO job_inputs (job_id, camera, idx, kind, name, sha256, size_bytes, width, height)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (job_id, inp.camera, inp.idx, inp.kind, inp.name, inp.sha256, inp.size_bytes,
+                 inp.width, inp.height))
+        for cam, serial in enumerate(job.camera_serials):
+            conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES (?, ?, ?)",
+                         (job_id, cam, serial))
+    return job_id, True
+
+
+def get_job(conn: sqlite3.Connection, job_id: str) -> Job | None:
+    row = conn.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+    return None if row is None else _job(conn, row)
+
+
+def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_serial: str | None = None,
+              limit: int = 50, cursor: str | None = None) -> tuple[list[Job], str | None]:
+    """Jobs newest first, filtered; returns (page, next cursor or None).
+    ``cursor`` is the opaque string a previous page returned (ValueError if
+    malformed)."""
+    where, args = [], []
+    if station is not None:
+        where.append("station = ?")
+        args.append(station)
+    if camera_serial is not None:
+        where.append("id IN (SELECT job_id FROM job_cameras WHERE serial = ?)")
+        args.append(camera_serial)
+    if cursor:
+        c_time, c_id = decode_cursor(cursor)
+        where.append("(created_at < ? OR (created_at = ? AND id < ?))")
+        args += [c_time, c_time, c_id]
+    sql = "SELECT * FROM jobs"
+    if where:
+        sql += " WHERE " + " AND ".join(where)
+    sql += " ORDER BY created_at DESC, id DESC LIMIT ?"
+    rows = conn.execute(sql, (*args, limit + 1)).fetchall()
+    page = [_job(conn, r) for r in rows[:limit]]
+    nxt = encode_cursor(page[-1].created_at, page[-1].id) if len(rows) > limit else None
+    return page, nxt
+
+
+def encode_cursor(created_at: float, job_id: str) -> str:
+    return base64.urlsafe_b64encode(f"{created_at!r}|{job_id}".encode()).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> tuple[float, str]:
+    try:
+        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
+        t, job_id = raw.split("|", 1)
+        return float(t), job_id
+    except Exception:
+        raise ValueError(f"malformed cursor {cursor!r}") from None
+
+
+@dataclass(frozen=True)
+class JobInput:
+    camera: int
+    idx: int
+    kind: str
+    name: str
+    sha256: str
+    size_bytes: int
+    width: int | None
+    height: int | None
+
+
+def job_inputs(conn: sqlite3.Connection, job_id: str) -> list[JobInput]:
+    """The job's files, by camera then upload order."""
+    rows = conn.execute("SELECT camera, idx, kind, name, sha256, size_bytes, width, height FROM job_inputs"
+                        " WHERE job_id = ? ORDER BY camera, idx", (job_id,)).fetchall()
+    return [JobInput(**dict(r)) for r in rows]
+
+
+def progress_history(conn: sqlite3.Connection, job_id: str) -> list[dict[str, Any]]:
+    rows = conn.execute("SELECT attempt, stage, done, total, at FROM job_progress WHERE job_id = ?"
+                        " ORDER BY id", (job_id,)).fetchall()
+    return [dict(r) for r in rows]
+
+
+# ---- worker side ---------------------------------------------------------
+
+@dataclass(frozen=True)
+class Claim:
+    """A job claimed by a worker; (job_id, worker_id, attempt) is the lease token."""
+
+    job_id: str
+    worker_id: str
+    attempt: int
+    mode: str
+    input_kind: str
+    config: dict[str, Any]
+
+
+def claim_job(conn: sqlite3.Connection, worker_id: str, lease_seconds: float,
+              now: float | None = None) -> Claim | None:
+    """Atomically take the oldest queued job (one UPDATE ... RETURNING)."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        row = conn.execute(
+            "UPDATE jobs SET status = 'running', worker_id = ?, attempts = attempts + 1,"
+            " lease_expires_at = ?, started_at = COALESCE(started_at, ?), updated_at = ?,"
+            " error_code = NULL, error_message = NULL, error_detail = NULL"
+            " WHERE id = (SELECT id FROM jobs WHERE status = 'queued' ORDER BY created_at, id LIMIT 1)"
+            " RETURNING id, attempts, mode, input_kind, config",
+            (worker_id, now + lease_seconds, now, now)).fetchone()
+    if row is None:
+        return None
+    return Claim(row["id"], worker_id, row["attempts"], row["mode"], row["input_kind"],
+                 json.loads(row["config"]))
+
+
+_OWNED = "id = ? AND worker_id = ? AND attempts = ? AND status = 'running'"
+
+
+def heartbeat(conn: sqlite3.Connection, claim: Claim, lease_seconds: float, now: float | None = None) -> bool:
+    """Extend the lease; False when the job is no longer ours."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        cur = conn.execute(f"UPDATE jobs SET lease_expires_at = ? WHERE {_OWNED}",
+                           (now + lease_seconds, claim.job_id, claim.worker_id, claim.attempt))
+    return cur.rowcount == 1
+
+
+def set_progress(conn: sqlite3.Connection, claim: Claim, stage: str, done: int, total: int,
+                 now: float | None = None) -> bool:
+    """Record progress on the job row and append a progress row."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        cur = conn.execute(
+            f"UPDATE jobs SET progress_stage = ?, progress_done = ?, progress_total = ?, updated_at = ?"
+            f" WHERE {_OWNED}", (stage, done, total, now, claim.job_id, claim.worker_id, claim.attempt))
+        if cur.rowcount != 1:
+            return False
+        conn.execute("INSERT INTO job_progress (job_id, attempt, stage, done, total, at) VALUES (?, ?, ?, ?, ?, ?)",
+                     (claim.job_id, claim.attempt, stage, done, total, now))
+    return True
+
+
+def fail_job(conn: sqlite3.Connection, claim: Claim, code: str, message: str, detail: Any = None,
+             now: float | None = None) -> bool:
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        cur = conn.execute(
+            f"UPDATE jobs SET status = 'failed', error_code = ?, error_message = ?, error_detail = ?,"
+            f" lease_expires_at = NULL, finished_at = ?, updated_at = ? WHERE {_OWNED}",
+            (code, message, json.dumps(detail, default=str), now, now,
+             claim.job_id, claim.worker_id, claim.attempt))
+    return cur.rowcount == 1
+
+
+def release_job(conn: sqlite3.Connection, claim: Claim, now: float | None = None) -> bool:
+    """Give a job back to the queue without counting the attempt (graceful
+    shutdown)."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        cur = conn.execute(
+            f"UPDATE jobs SET status = 'queued', attempts = attempts - 1, worker_id = NULL,"
+            f" lease_expires_at = NULL, updated_at = ? WHERE {_OWNED}",
+            (now, claim.job_id, claim.worker_id, claim.attempt))
+    return cur.rowcount == 1
+
+
+def reconcile_expired(conn: sqlite3.Connection, now: float | None = None) -> tuple[list[str], list[str]]:
+    """Put running jobs whose lease expired back to queued, or fail them with
+    ``worker_lost`` once they used ``max_attempts``. Returns (requeued, failed)."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        failed = [r[0] for r in conn.execute(
+            "UPDATE jobs SET status = 'failed', error_code = 'worker_lost',"
+            " error_message = 'the worker running this job stopped ' || attempts || ' time(s); giving up',"
+            " worker_id = NULL, lease_expires_at = NULL, finished_at = ?, updated_at = ?"
+            " WHERE status = 'running' AND lease_expires_at < ? AND attempts >= max_attempts RETURNING id",
+            (now, now, now)).fetchall()]
+        requeued = [r[0] for r in conn.execute(
+            "UPDATE jobs SET status = 'queued', worker_id = NULL, lease_expires_at = NULL, updated_at = ?"
+            " WHERE status = 'running' AND lease_expires_at < ? RETURNING id", (now, now)).fetchall()]
+    return requeued, failed
+
+
+def cancel_job(conn: sqlite3.Connection, job_id: str, now: float | None = None) -> bool:
+    """Cancel a queued or running job (a running worker notices at its next
+    heartbeat and discards its work). False if already terminal / unknown."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        cur = conn.execute(
+            "UPDATE jobs SET status = 'cancelled', worker_id = NULL, lease_expires_at = NULL,"
+            " finished_at = ?, updated_at = ? WHERE id = ? AND status IN ('queued', 'running')",
+            (now, now, job_id))
+    return cur.rowcount == 1
+
+
+def _job(conn: sqlite3.Connection, row: sqlite3.Row) -> Job:
+    serials = [r[0] for r in conn.execute(
+        "SELECT serial FROM job_cameras WHERE job_id = ? ORDER BY camera", (row["id"],))]
+    detail = row["error_detail"]
+    return Job(
+        id=row["id"], status=row["status"], mode=row["mode"], input_kind=row["input_kind"],
+        config=json.loads(row["config"]), station=row["station"], attempts=row["attempts"],
+        max_attempts=row["max_attempts"], worker_id=row["worker_id"],
+        lease_expires_at=row["lease_expires_at"], progress_stage=row["progress_stage"],
+        progress_done=row["progress_done"], progress_total=row["progress_total"],
+        error_code=row["error_code"], error_message=row["error_message"],
+        error_detail=None if detail is None else json.loads(detail),
+        created_at=row["created_at"], updated_at=row["updated_at"], started_at=row["started_at"],
+        finished_at=row["finished_at"], camera_serials=serials)

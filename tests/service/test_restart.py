@@ -1,0 +1,50 @@
+"""`calsvc serve` stopped with SIGTERM mid-job gives the job back; a restart
+on the same data dir finishes it, exactly once."""
+from __future__ import annotations
+
+import sqlite3
+import time
+from pathlib import Path
+
+import pytest
+
+from store.db import db_path
+
+from .conftest import image_files, left_images, start_server, stop_server, submit, wait_done
+
+
+@pytest.mark.slow
+def test_sigterm_then_restart_finishes_job(tmp_path: Path, datasets: Path) -> None:
+    data = tmp_path / "data"
+    srv = start_server(data, workers=1)
+    try:
+        with srv.client() as c:
+            jid = submit(c, image_files(left_images(datasets, 10))).json()["id"]
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                p = c.get(f"/api/v1/calibrations/{jid}").json()["progress"]
+                if p["stage"] == "detect" and (p["done"] or 0) >= 1:
+                    break
+                time.sleep(0.05)
+            else:
+                raise AssertionError("job never reached detection")
+    finally:
+        t0 = time.monotonic()
+        assert stop_server(srv) == 0
+        stop_s = time.monotonic() - t0
+    assert stop_s < 15
+    conn = sqlite3.connect(db_path(data))
+    status, attempts = conn.execute("SELECT status, attempts FROM jobs WHERE id = ?", (jid,)).fetchone()
+    conn.close()
+    assert (status, attempts) == ("queued", 0)  # given back, the interrupted attempt not counted
+
+    srv = start_server(data, workers=1)
+    try:
+        with srv.client() as c:
+            job = wait_done(c, jid)
+    finally:
+        stop_server(srv)
+    assert job["status"] == "succeeded" and job["attempts"] == 1
+    conn = sqlite3.connect(db_path(data))
+    assert conn.execute("SELECT COUNT(*) FROM results WHERE job_id = ?", (jid,)).fetchone()[0] == 1
+    conn.close()

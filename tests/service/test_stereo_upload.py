@@ -1,0 +1,61 @@
+"""Stereo uploads: cam0 + cam1, paired by file name (else order)."""
+from __future__ import annotations
+
+import io
+import sqlite3
+from pathlib import Path
+
+import mrcal
+import pytest
+
+from store.db import db_path
+
+from .conftest import BOARD, Server, assert_error_shape, image_files, submit, wait_done
+
+
+def _pairs(datasets: Path, n: int) -> tuple[list[Path], list[Path]]:
+    d = datasets / "opencv_samples_stereo_9x6"
+    return sorted(d.glob("left*.jpg"))[:n], sorted(d.glob("right*.jpg"))[:n]
+
+
+def test_cam1_reordered_by_name(server: Server, datasets: Path) -> None:
+    left, right = _pairs(datasets, 13)
+    with server.client() as c:
+        r = submit(c, image_files(left, "cam0") + image_files(right[::-1], "cam1"), {"board": BOARD, "mode": "stereo"})
+        assert r.status_code == 202, r.text
+        jid = r.json()["id"]
+        conn = sqlite3.connect(db_path(server.data_dir))
+        rows = conn.execute("SELECT camera, idx, name FROM job_inputs WHERE job_id = ? ORDER BY camera, idx",
+                            (jid,)).fetchall()
+        conn.close()
+        cam0 = [n for cam, _, n in rows if cam == 0]
+        cam1 = [n for cam, _, n in rows if cam == 1]
+        assert cam0 == [p.name for p in left]
+        assert cam1 == [p.name.replace("left", "right") for p in left]  # uploaded reversed, stored paired
+        assert c.post(f"/api/v1/calibrations/{jid}/cancel").status_code in (200, 409)
+
+
+def test_stereo_file_set_errors(server: Server, datasets: Path) -> None:
+    left, right = _pairs(datasets, 3)
+    with server.client() as c:
+        assert_error_shape(submit(c, image_files(left, "cam0") + image_files(right[:2], "cam1"),
+                                  {"board": BOARD, "mode": "stereo"}), 422, "unpaired_images")
+        assert_error_shape(submit(c, image_files(left, "cam0"), {"board": BOARD, "mode": "stereo"}), 422,
+                           "invalid_request")
+        assert_error_shape(submit(c, image_files(left), {"board": BOARD, "mode": "stereo"}), 422, "invalid_request")
+        assert_error_shape(submit(c, image_files(left, "cam0")), 422, "invalid_request")
+
+
+@pytest.mark.slow
+def test_stereo_job_succeeds(server: Server, datasets: Path) -> None:
+    left, right = _pairs(datasets, 13)
+    with server.client() as c:
+        r = submit(c, image_files(left, "cam0") + image_files(right, "cam1"), {"board": BOARD, "mode": "stereo"})
+        job = wait_done(c, r.json()["id"], timeout=300)
+        assert job["status"] == "succeeded", job["error"]
+        assert job["images"] == [13, 13] and len(job["result"]["cameras"]) == 2
+        for cam in (0, 1):
+            m = c.get(f"/api/v1/calibrations/{job['id']}/model/{cam}")
+            assert m.status_code == 200
+            lensmodel, intr = mrcal.cameramodel(io.StringIO(m.text)).intrinsics()
+            assert abs(intr[0] / 535.9 - 1) < 0.02  # both cameras of this rig have fx ~ 536 px

@@ -1,0 +1,91 @@
+"""Migrations applied to an empty database give the declared schema."""
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from store.db import connect
+from store.migrate import applied_versions, list_migrations, migrate
+
+# The declared schema: table -> columns (in order). Changing a migration
+# without updating this (or vice versa) fails the test.
+DECLARED = {
+    "schema_migrations": ["version", "name", "applied_at"],
+    "blobs": ["sha256", "size_bytes", "created_at"],
+    "jobs": ["id", "status", "mode", "input_kind", "config", "station", "idempotency_scope",
+             "idempotency_key", "request_sha256", "attempts", "max_attempts", "worker_id",
+             "lease_expires_at", "progress_stage", "progress_done", "progress_total", "error_code",
+             "error_message", "error_detail", "created_at", "updated_at", "started_at", "finished_at"],
+    "job_cameras": ["job_id", "camera", "serial"],
+    "job_inputs": ["job_id", "camera", "idx", "kind", "name", "sha256", "size_bytes", "width", "height"],
+    "job_progress": ["id", "job_id", "attempt", "stage", "done", "total", "at"],
+    "results": ["job_id", "attempt", "document", "report_sha256", "report_error", "corners_sha256",
+                "created_at"],
+    "result_models": ["job_id", "camera", "sha256"],
+    "report_sections": ["id", "job_id", "name", "position", "html", "created_at"],
+    "workers": ["id", "pid", "host", "started_at", "heartbeat_at", "current_job", "stopped_at"],
+}
+DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
+                    "job_cameras_serial", "job_inputs_sha", "job_progress_job"}
+
+
+@pytest.fixture
+def conn(tmp_path: Path) -> sqlite3.Connection:
+    c = connect(tmp_path / "db.sqlite3")
+    yield c
+    c.close()
+
+
+def test_empty_database_gets_declared_schema(conn: sqlite3.Connection) -> None:
+    applied = migrate(conn)
+    assert applied == [m.version for m in list_migrations()] and applied[0] == 1
+    tables = {r[0] for r in conn.execute(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'")}
+    assert tables == set(DECLARED)
+    for table, cols in DECLARED.items():
+        assert [r[1] for r in conn.execute(f"PRAGMA table_info({table})")] == cols, table
+    indexes = {r[0] for r in conn.execute(
+        "SELECT name FROM sqlite_master WHERE type = 'index' AND name NOT LIKE 'sqlite_autoindex%'")}
+    assert indexes == DECLARED_INDEXES
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def test_connection_pragmas(conn: sqlite3.Connection) -> None:
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+    assert conn.execute("PRAGMA busy_timeout").fetchone()[0] >= 5000
+
+
+def test_migrate_is_idempotent_and_recorded(conn: sqlite3.Connection) -> None:
+    migrate(conn)
+    assert migrate(conn) == []
+    assert applied_versions(conn) == {m.version for m in list_migrations()}
+    rows = conn.execute("SELECT version, name FROM schema_migrations ORDER BY version").fetchall()
+    assert [(r[0], r[1]) for r in rows] == [(m.version, m.name) for m in list_migrations()]
+
+
+def test_failing_migration_leaves_nothing(tmp_path: Path, conn: sqlite3.Connection) -> None:
+    d = tmp_path / "migs"
+    d.mkdir()
+    (d / "0001_ok.sql").write_text("CREATE TABLE a (x INTEGER);\n")
+    (d / "0002_bad.sql").write_text("CREATE TABLE b (y INTEGER);\nINSERT INTO nope VALUES (1);\n")
+    with pytest.raises(sqlite3.OperationalError):
+        migrate(conn, d)
+    assert applied_versions(conn) == {1}
+    names = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    assert "a" in names and "b" not in names  # 0002 rolled back as a whole
+
+
+def test_foreign_keys_enforced(conn: sqlite3.Connection) -> None:
+    migrate(conn)
+    with pytest.raises(sqlite3.IntegrityError):
+        conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES ('nope', 0, 'S1')")
+
+
+def test_migration_names_checked(tmp_path: Path) -> None:
+    (tmp_path / "0001_a.sql").write_text("SELECT 1;")
+    (tmp_path / "0003_c.sql").write_text("SELECT 1;")
+    with pytest.raises(ValueError, match="gaps"):
+        list_migrations(tmp_path)

@@ -1,0 +1,133 @@
+"""Real worker processes (`calsvc worker`) on a real SQLite file: a worker
+SIGKILLed mid-job loses its lease and the job still completes exactly once;
+SIGTERM gives the job back; the supervisor restarts dead workers."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+
+from calib.config import CalibrationConfig
+from store import open_data_dir
+from store.jobs import NewInput, NewJob, create_job, get_job, progress_history
+from store.results import count_results, get_result
+from worker.options import WorkerOptions
+from worker.supervisor import Supervisor
+
+REPO = Path(__file__).resolve().parents[2]
+CALSVC = REPO / ".venv" / "bin" / "calsvc"
+LEASE_S = 2.0
+
+
+def _make_job(data_dir: Path, datasets: Path, n_images: int) -> str:
+    conn, blobs = open_data_dir(data_dir)
+    inputs = []
+    for i, p in enumerate(sorted((datasets / "opencv_samples_stereo_9x6").glob("left*.jpg"))[:n_images]):
+        data = p.read_bytes()
+        inputs.append(NewInput(0, i, "image", p.name, blobs.put_bytes(data), len(data), 640, 480))
+    cfg = CalibrationConfig(board="chessboard:9x6:0.025").model_dump(mode="json")
+    jid, _ = create_job(conn, NewJob(mode="mono", input_kind="images", config=cfg, inputs=inputs))
+    conn.close()
+    return jid
+
+
+def _worker(data_dir: Path, log: Path) -> subprocess.Popen:
+    env = {**os.environ, "CALSVC_LEASE_SECONDS": str(LEASE_S), "CALSVC_POLL_SECONDS": "0.1",
+           "CALSVC_DETECT_THREADS": "1"}
+    with open(log, "ab") as out:
+        return subprocess.Popen([str(CALSVC), "worker", "--data-dir", str(data_dir)], stdout=out,
+                                stderr=subprocess.STDOUT, env=env, cwd=log.parent)
+
+
+def _wait(pred, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _job(data_dir: Path, jid: str):
+    conn, _ = open_data_dir(data_dir, apply_migrations=False)
+    try:
+        return get_job(conn, jid)
+    finally:
+        conn.close()
+
+
+def _holder_pid(data_dir: Path, jid: str) -> int | None:
+    """pid of the worker currently running ``jid`` mid-detection."""
+    job = _job(data_dir, jid)
+    if job.status == "running" and job.progress_stage == "detect" and (job.progress_done or 0) >= 1:
+        return int(job.worker_id.split(":")[1])
+    return None
+
+
+def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) -> None:
+    data = tmp_path / "data"
+    jid = _make_job(data, datasets, 8)
+    procs = [_worker(data, tmp_path / f"w{i}.log") for i in range(2)]
+    try:
+        victim = _wait(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
+        by_pid = {p.pid: p for p in procs}
+        assert victim in by_pid
+        os.kill(victim, signal.SIGKILL)
+        assert by_pid[victim].wait(timeout=10) == -signal.SIGKILL
+        job = _wait(lambda: (j := _job(data, jid)).terminal and j, 120, "the job to finish")
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            p.wait(timeout=30)
+    assert job.status == "succeeded", (job.error_code, job.error_message)
+    assert job.attempts == 2  # the killed claim and the one that finished
+    conn, _ = open_data_dir(data)
+    try:
+        assert count_results(conn, jid) == 1
+        assert get_result(conn, jid).attempt == 2
+        attempts = {p["attempt"] for p in progress_history(conn, jid)}
+        assert attempts == {1, 2}  # progress rows from both runs, the first cut short
+        assert conn.execute("SELECT COUNT(*) FROM result_models WHERE job_id = ?", (jid,)).fetchone()[0] == 1
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        conn.close()
+
+
+def test_sigterm_requeues_running_job(tmp_path: Path, datasets: Path) -> None:
+    data = tmp_path / "data"
+    jid = _make_job(data, datasets, 8)
+    p = _worker(data, tmp_path / "w.log")
+    try:
+        _wait(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=20) == 0
+        stop_s = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    job = _job(data, jid)
+    assert job.status == "queued" and job.attempts == 0 and job.worker_id is None
+    assert stop_s < 10
+
+
+def test_supervisor_restarts_dead_worker(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    open_data_dir(data)[0].close()
+    sup = Supervisor(2, WorkerOptions(data_dir=data, lease_seconds=LEASE_S, poll_seconds=0.1),
+                     check_seconds=0.1, grace_seconds=10)
+    sup.start()
+    try:
+        first = _wait(lambda: len(sup.pids()) == 2 and sup.pids(), 10, "two workers")
+        os.kill(first[0], signal.SIGKILL)
+        now = _wait(lambda: (p := sup.pids()) and len(p) == 2 and first[0] not in p and p, 15, "a restart")
+        assert first[1] in now and sup.restarts == 1
+    finally:
+        sup.stop()
+    assert sup.pids() == []

@@ -1,0 +1,34 @@
+"""``python -m worker --data-dir D``: one worker process (what the
+supervisor spawns; ``calsvc worker`` is the same loop)."""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+from pathlib import Path
+
+from .loop import Worker
+from .options import WorkerOptions
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m worker")
+    p.add_argument("--data-dir", type=Path, default=Path(os.environ.get("CALSVC_DATA_DIR", "./var")))
+    p.add_argument("--lease-seconds", type=float, default=float(os.environ.get("CALSVC_LEASE_SECONDS", 30)))
+    p.add_argument("--poll-seconds", type=float, default=float(os.environ.get("CALSVC_POLL_SECONDS", 0.5)))
+    p.add_argument("--parent-pid", type=int, default=None)
+    p.add_argument("--detect-threads", type=int, default=None)
+    p.add_argument("--max-jobs", type=int, default=None)
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
+    opts = WorkerOptions(data_dir=a.data_dir, lease_seconds=a.lease_seconds, poll_seconds=a.poll_seconds,
+                         reconcile_seconds=max(0.5, min(a.lease_seconds / 2, 5.0)),
+                         parent_pid=a.parent_pid, detect_threads=a.detect_threads)
+    w = Worker(opts)
+    w.install_signal_handlers()
+    w.run(max_jobs=a.max_jobs)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,44 @@
+"""Background heartbeat: renews the job lease (and the worker row) every
+lease/3 seconds while the pipeline runs in the main thread."""
+from __future__ import annotations
+
+import logging
+import threading
+
+from store import connect
+from store.jobs import Claim, heartbeat
+from store.workers import worker_beat
+
+log = logging.getLogger(__name__)
+
+
+class LeaseKeeper:
+    """Context manager; ``lost`` is set when the job stopped being ours."""
+
+    def __init__(self, db_file: str, worker_id: str, claim: Claim, lease_seconds: float) -> None:
+        self.db_file, self.worker_id, self.claim, self.lease_seconds = db_file, worker_id, claim, lease_seconds
+        self.lost = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"lease-{claim.job_id[:8]}", daemon=True)
+
+    def __enter__(self) -> "LeaseKeeper":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=self.lease_seconds)
+
+    def _run(self) -> None:
+        conn = connect(self.db_file)  # own connection: sqlite3 connections are not for sharing across threads
+        try:
+            while not self._stop.wait(self.lease_seconds / 3):
+                try:
+                    if not heartbeat(conn, self.claim, self.lease_seconds):
+                        self.lost.set()
+                        return
+                    worker_beat(conn, self.worker_id, self.claim.job_id)
+                except Exception:  # a busy database must not kill the heartbeat
+                    log.exception("heartbeat failed")
+        finally:
+            conn.close()

@@ -1,0 +1,115 @@
+"""The worker process: claim -> run -> store, until told to stop.
+
+SIGTERM / SIGINT: stop claiming; a job in progress is interrupted and given
+back to the queue (its attempt is not counted), so a restart picks it up.
+A SIGKILLed worker loses its lease instead; any worker's reconciler then
+re-queues the job (``store.jobs.reconcile_expired``).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import sqlite3
+import threading
+import time
+import uuid
+from types import FrameType
+
+from store import open_data_dir, db_path
+from store.db import rollback_if_open
+from store.jobs import Claim, claim_job, reconcile_expired, release_job
+from store.workers import register_worker, worker_beat, worker_stopped
+
+from .lease import LeaseKeeper
+from .options import WorkerOptions
+from .runner import run_claimed_job
+
+log = logging.getLogger(__name__)
+
+
+class Shutdown(BaseException):
+    """Raised in the main thread by the signal handler to interrupt a job."""
+
+
+class Worker:
+    def __init__(self, options: WorkerOptions) -> None:
+        self.options = options
+        self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self.stopping = threading.Event()
+        self._in_job = False
+        self.conn, self.blobs = open_data_dir(options.data_dir)
+        self.db_file = str(db_path(options.data_dir))
+
+    def install_signal_handlers(self) -> None:
+        signal.signal(signal.SIGTERM, self._on_signal)
+        signal.signal(signal.SIGINT, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        log.info("worker %s: signal %d, stopping", self.id, signum)
+        self.stopping.set()
+        if self._in_job:
+            raise Shutdown()
+
+    def run(self, max_jobs: int | None = None) -> int:
+        """Loop until stopped (or ``max_jobs`` jobs ran); returns jobs run."""
+        register_worker(self.conn, self.id, os.getpid())
+        n = 0
+        last_reconcile = 0.0
+        last_beat = 0.0
+        try:
+            while not self.stopping.is_set() and (max_jobs is None or n < max_jobs):
+                if self._parent_gone():
+                    log.warning("worker %s: parent process gone, exiting", self.id)
+                    break
+                try:
+                    now = time.monotonic()
+                    if now - last_reconcile >= self.options.reconcile_seconds:
+                        requeued, failed = reconcile_expired(self.conn)
+                        if requeued or failed:
+                            log.warning("reconciler: re-queued %s, failed %s", requeued, failed)
+                        last_reconcile = now
+                    if now - last_beat >= self.options.lease_seconds / 3:
+                        worker_beat(self.conn, self.id, None)
+                        last_beat = now
+                    claim = claim_job(self.conn, self.id, self.options.lease_seconds)
+                except sqlite3.OperationalError:  # e.g. locked past busy_timeout: try again later
+                    log.exception("worker %s: database error; retrying", self.id)
+                    self.stopping.wait(self.options.poll_seconds)
+                    continue
+                if claim is None:
+                    self.stopping.wait(self.options.poll_seconds)
+                    continue
+                n += 1
+                self._run_one(claim)
+        except Shutdown:
+            pass
+        finally:
+            try:
+                worker_stopped(self.conn, self.id)
+            finally:
+                self.conn.close()
+        return n
+
+    def _run_one(self, claim: Claim) -> None:
+        log.info("worker %s: job %s attempt %d", self.id, claim.job_id, claim.attempt)
+        worker_beat(self.conn, self.id, claim.job_id)
+        try:
+            with LeaseKeeper(self.db_file, self.id, claim, self.options.lease_seconds):
+                self._in_job = True
+                try:
+                    outcome = run_claimed_job(self.conn, self.blobs, claim,
+                                              self.options.progress_min_interval, self.options.detect_threads)
+                finally:
+                    self._in_job = False
+            log.info("worker %s: job %s %s", self.id, claim.job_id, outcome)
+        except Shutdown:
+            self._in_job = False
+            rollback_if_open(self.conn)
+            released = release_job(self.conn, claim)
+            log.info("worker %s: job %s interrupted, re-queued=%s", self.id, claim.job_id, released)
+            raise
+
+    def _parent_gone(self) -> bool:
+        return self.options.parent_pid is not None and os.getppid() != self.options.parent_pid
