@@ -93,11 +93,13 @@ def run(args: argparse.Namespace) -> int:
         _err(f"error: {e.code}: {e.message}")
         return 1
     t_solve = time.perf_counter() - t0
+    for w in missing_features(config, result.document):
+        _err(f"warning: {w}")
 
     if args.out:
         try:
             with _stdout_to_stderr():
-                _write_outputs(Path(args.out), result, images, report=not args.no_report)
+                _write_outputs(Path(args.out), result, images, report=not args.no_report, quiet=args.quiet)
         except OSError as e:
             _err(f"error: cannot write to {args.out}: {e}")
             return 1
@@ -279,7 +281,7 @@ def read_corners_file(path: Path, config) -> list:
     return read_corners_vnl(text if "\n" in text else text + "\n", config.board_spec, size)
 
 
-def _write_outputs(out: Path, result, images: list[list] | None, report: bool = True) -> None:
+def _write_outputs(out: Path, result, images: list[list] | None, report: bool = True, quiet: bool = False) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for i, cam in enumerate(result.cameras):
         model = cam.model
@@ -287,25 +289,26 @@ def _write_outputs(out: Path, result, images: list[list] | None, report: bool = 
             model.write(str(out / f"camera-{i}.cameramodel"))
     (out / "result.json").write_text(json.dumps(jsonable(result.document), indent=1, allow_nan=False) + "\n")
     if report:
-        render_report = _import_render_report()
+        from report.render import render_report
 
         imgs = {(ci, im.name): im.data for ci, cam in enumerate(images or []) for im in cam if im.data}
         t = time.perf_counter()
         (out / "report.html").write_text(render_report(result, imgs), encoding="utf-8")
-        _err(f"report written in {time.perf_counter() - t:.2f} s: {out / 'report.html'}")
+        if not quiet:
+            _err(f"report written in {time.perf_counter() - t:.2f} s: {out / 'report.html'}")
 
 
-def _import_render_report():
-    try:
-        from report.render import render_report
-    except ModuleNotFoundError as e:
-        if e.name != "report":
-            raise
-        # `report` is not (yet) in pyproject's package list, so an installed
-        # calsvc cannot import it from outside the checkout: use the checkout
-        sys.path.append(str(Path(__file__).resolve().parent.parent))
-        from report.render import render_report
-    return render_report
+def missing_features(config, doc: dict[str, Any]) -> list[str]:
+    """What the flags asked for that the result document does not hold
+    (a pipeline stage not available in this build), for a warning."""
+    out = []
+    if config.subset.method != "none" and not isinstance(doc.get("subset"), dict):
+        out.append(f"--subset {config.subset.method} was requested but the result has no subset search "
+                   "(not run by this build's pipeline); all usable views were used")
+    cams = doc.get("cameras") or []
+    if config.gates and not any(isinstance((c.get("quality") or {}).get("verdict"), dict) for c in cams):
+        out.append("--gate was given but the result has no verdict (quality assessment not run by this build)")
+    return out
 
 
 def summary_text(doc: dict[str, Any]) -> str:

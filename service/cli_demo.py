@@ -64,14 +64,15 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config = {"board": args.board, "lensmodel": args.lensmodel, "backend": args.backend,
               "station": "demo", "seed": args.seed}
-    headers = {"Authorization": f"Bearer {args.token}"} if args.token else {}
     try:
         with _service(args) as base:
+            token = args.token if args.url else (args.token or _embedded_token(Path(args.data_dir)))
+            headers = {"Authorization": f"Bearer {token}"} if token else {}
             with httpx.Client(base_url=base, headers=headers, timeout=60.0) as client:
                 job = submit(client, config, files)
                 _err(f"submitted job {job['id']} ({len(files)} images)")
                 final = wait_for_job(client, job["id"], args.timeout)
-                report_url = f"{base}/reports/{job['id']}"
+                report_url = _report_url(client, base, job["id"])
                 saved = None
                 if final["status"] == "succeeded":
                     saved = _save_report(client, job["id"], Path(args.data_dir))
@@ -197,6 +198,25 @@ def summary_text(s: dict[str, Any]) -> str:
     elif s.get("error"):
         lines.append(f"error: {s['error']}")
     return "\n".join(lines) + "\n"
+
+
+def _embedded_token(data_dir: Path) -> str | None:
+    """A submit+read API key for station "demo" in the embedded service's
+    data dir (the service requires keys unless CALSVC_AUTH=off)."""
+    try:
+        from service.cli_keys import create_key_token
+    except ImportError:  # a build without API keys
+        return None
+    return create_key_token(data_dir, station="demo", scopes="submit,read", label="calsvc demo")
+
+
+def _report_url(client, base: str, job_id: str) -> str:
+    """A browser-openable report URL: the signed, expiring link when the
+    service offers one (no API key needed to open it), else /reports/{id}."""
+    r = client.get(f"/api/v1/calibrations/{job_id}/report-link")
+    if r.status_code == 200 and isinstance(r.json().get("url"), str):
+        return r.json()["url"]
+    return f"{base}/reports/{job_id}"
 
 
 def _save_report(client, job_id: str, data_dir: Path) -> Path | None:

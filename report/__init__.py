@@ -1,0 +1,8 @@
+"""HTML calibration reports (imports calib only).
+
+Public entry points: :func:`report.render.render_report` and
+:func:`report.render.render_section`.
+"""
+from .render import render_report, render_section
+
+__all__ = ["render_report", "render_section"]

@@ -1,0 +1,412 @@
+"""The self-contained HTML calibration report.
+
+``render_report(result, images)`` turns a :class:`calib.pipeline.PipelineResult`
+into one HTML page with every picture embedded as a data URI (no external
+assets, no scripts: stations are often offline). Sections, in order:
+summary (verdict first), per camera (figures, maps, per-image table), subset
+search and stereo (when the document holds them), then any extra sections
+(``render_section``) passed by the caller.
+
+Every optional part of the document is read defensively: a key another
+feature has not written yet simply leaves its section out.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from jinja2 import Environment, FileSystemLoader, select_autoescape
+from markupsafe import Markup
+
+from calib.pipeline import PipelineResult
+from calib.types import CameraSolution, ViewObservation
+
+from . import maps, plots
+from .thumbnails import THUMB_WIDTH_PX, thumbnail
+
+_TEMPLATES = Path(__file__).resolve().parent / "templates"
+_ENV = Environment(
+    loader=FileSystemLoader(str(_TEMPLATES)),
+    autoescape=select_autoescape(["html"]),
+    trim_blocks=True,
+    lstrip_blocks=True,
+)
+
+_OPENCV_NAMES = ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4", "tau_x", "tau_y"]
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        if not np.isfinite(v):
+            return str(float(v))
+        return f"{float(v):.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{float(v):.3e}"
+    return str(v)
+
+
+_ENV.filters["fmt"] = _fmt
+
+
+def render_section(title: str, html_body: str) -> str:
+    """One report section (a card with a heading) around trusted HTML.
+
+    html_body is inserted as is (the caller escapes any user text in it,
+    e.g. with markupsafe.escape); figures in it must be data URIs.
+    Returns the section's HTML, to pass to ``render_report(extra_sections=)``.
+    """
+    return _ENV.get_template("section.html").render(title=title, body=Markup(html_body))
+
+
+def render_report(
+    result: PipelineResult,
+    images: Mapping[tuple[int, str], bytes],
+    extra_sections: Sequence[str] = (),
+    title: str | None = None,
+) -> str:
+    """The report page (str, UTF-8 HTML).
+
+    images: (camera index, image name) -> encoded image bytes, for the
+    thumbnails; a missing entry just shows no thumbnail.
+    extra_sections: HTML from ``render_section`` appended after the built-in
+    sections.
+    """
+    t0 = time.perf_counter()
+    doc = result.document or {}
+    cam_docs = list(doc.get("cameras") or [])
+    config = doc.get("config") or {}
+    cameras = [
+        _camera_context(i, cam_docs[i] if i < len(cam_docs) else {}, sol,
+                        result.observations[i] if i < len(result.observations) else [],
+                        images, config, camera_extras(result.extras, i, len(result.cameras)))
+        for i, sol in enumerate(result.cameras)
+    ]
+    verdicts = [c["verdict"] for c in cameras if c["verdict"] is not None]
+    if not verdicts:
+        overall = {"state": "none", "label": "no gates configured"}
+    elif all(v["pass"] for v in verdicts):
+        overall = {"state": "pass", "label": "PASS"}
+    else:
+        overall = {"state": "fail", "label": "FAIL"}
+    ctx = {
+        "title": title or "Calibration report",
+        "overall": overall,
+        "cameras": cameras,
+        "config": _flat_config(config),
+        "versions": doc.get("versions") or {},
+        "subset": _subset_context(doc.get("subset"), result.extras),
+        "stereo": _stereo_context(doc.get("stereo"), result.extras),
+        "extra_sections": [Markup(s) for s in extra_sections],
+        "generated": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
+        "thumb_width": THUMB_WIDTH_PX,
+    }
+    ctx["render_s"] = time.perf_counter() - t0
+    return _ENV.get_template("report.html").render(**ctx)
+
+
+def _param_names(lensmodel: str, n: int) -> list[str]:
+    names = ["fx", "fy", "cx", "cy"]
+    if lensmodel.startswith("LENSMODEL_OPENCV"):
+        names += _OPENCV_NAMES[: n - 4]
+    names += [f"d{i}" for i in range(n - len(names))]
+    return names[:n]
+
+
+def camera_extras(extras: Mapping[str, Any], icam: int, n_cameras: int) -> Mapping[str, Any]:
+    """The report extras of one camera: ``extras["cameras"][icam]`` when the
+    pipeline keeps them per camera, else (mono) the flat extras."""
+    per = extras.get("cameras")
+    if isinstance(per, Sequence) and not isinstance(per, (str, bytes)) and icam < len(per) \
+            and isinstance(per[icam], Mapping):
+        return per[icam]
+    return extras if n_cameras == 1 else {}
+
+
+def _uncertainty_from_extras(cx: Mapping[str, Any]) -> maps.ImagerMap | None:
+    """calib.quality's working-distance uncertainty grid, when present:
+    values (Ny, Nx) px at pixel positions (Ny, Nx, 2)."""
+    u, qg = cx.get("uncertainty_working_distance"), cx.get("uncertainty_grid_px")
+    if not (isinstance(u, np.ndarray) and isinstance(qg, np.ndarray)):
+        return None
+    if u.ndim != 2 or qg.shape != (*u.shape, 2):
+        return None
+    return maps.ImagerMap(qg[0, :, 0].astype(float), qg[:, 0, 1].astype(float), u.astype(float))
+
+
+def _camera_context(icam: int, cdoc: Mapping[str, Any], sol: CameraSolution,
+                    obs: Sequence[ViewObservation], images: Mapping[tuple[int, str], bytes],
+                    config: Mapping[str, Any], cx: Mapping[str, Any]) -> dict[str, Any]:
+    lensmodel = cdoc.get("lensmodel", sol.lensmodel)
+    intr = np.asarray(cdoc.get("intrinsics", sol.intrinsics), dtype=float)
+    imagersize = tuple(int(x) for x in (cdoc.get("imagersize") or sol.imagersize))
+    rms = float(cdoc.get("rms_px", sol.rms_px))
+    names = _param_names(lensmodel, len(intr))
+    splined = "SPLINED" in lensmodel
+    core = list(zip(names[:4], intr[:4]))
+    dist = [] if splined else list(zip(names[4:], intr[4:]))
+
+    # all observed corners and their residuals, for the whole-camera plots
+    pts, res, out = [], [], []
+    for o in obs:
+        if o.corners is None or o.name not in sol.residuals:
+            continue
+        r = np.asarray(sol.residuals[o.name], dtype=float)
+        m = np.asarray(sol.outlier_mask.get(o.name, np.zeros(len(r), bool)), dtype=bool)
+        seen = np.isfinite(o.corners[:, 0]) & np.isfinite(r[:, 0])
+        pts.append(o.corners[seen])
+        res.append(r[seen])
+        out.append(m[seen])
+    P = np.concatenate(pts) if pts else np.zeros((0, 2))
+    R = np.concatenate(res) if res else np.zeros((0, 2))
+    O = np.concatenate(out) if out else np.zeros(0, bool)
+
+    figures: list[dict[str, Any]] = []
+    scale = thumb_scale = 1.0
+    if len(P):
+        figures.append({"src": plots.residual_histogram(R[~O], R[O]),
+                        "caption": "Distribution of the reprojection error magnitude over all corners; "
+                        "outliers beyond the axis are counted in the last bin."})
+        src, scale = plots.residual_vector_field(P, R, O, imagersize)
+        figures.append({"src": src, "caption": f"Residual vectors (observed - projected) drawn {scale:g} times "
+                        "their length at each corner; red crosses are corners the solver rejected. Structure "
+                        "(swirls, radial patterns) means the lens model does not fit; random directions "
+                        "mean noise."})
+        thumb_scale = plots.nice_scale(0.06 * imagersize[0] / max(_p95(R[~O]), 1e-9))
+
+    per_image_rms = cdoc.get("per_image_rms_px") or sol.per_view_rms_px
+    used = set(cdoc.get("images_used") or sol.per_view_rms_px.keys())
+    reasons = {r.get("image"): r.get("reason") for r in (cdoc.get("images_rejected") or [])
+               if isinstance(r, Mapping)}
+    rows = []
+    for o in obs:
+        r = sol.residuals.get(o.name) if o.name in used else None
+        m = sol.outlier_mask.get(o.name) if o.name in used else None
+        rows.append({
+            "name": o.name,
+            "detected": o.corners is not None,
+            "used": o.name in used,
+            "reason": reasons.get(o.name) or o.reason or ("" if o.name in used else "not used by the solve"),
+            "detector": o.detector,
+            "n_corners": int(np.isfinite(o.corners[:, 0]).sum()) if o.corners is not None else 0,
+            "rms": per_image_rms.get(o.name) if o.name in used else None,
+            "outliers": int(np.sum(m)) if m is not None else None,
+            "thumb": thumbnail(images.get((icam, o.name)), o.imagersize or imagersize,
+                               o.corners, r, m, thumb_scale),
+        })
+    if rows:
+        figures.insert(1, {"src": plots.per_image_rms_bars([r["name"] for r in rows],
+                                                            [r["rms"] for r in rows], rms),
+                           "caption": "Per-image RMS; an image far above the others is worth a look."})
+
+    qd = cdoc.get("quality") if isinstance(cdoc.get("quality"), Mapping) else {}
+    wd = config.get("working_distance_m") or qd.get("working_distance_m")
+    umap_fig, umap_stats, umap_note = None, None, None
+    um = _uncertainty_from_extras(cx) if qd.get("working_distance_m") else None
+    if um is not None:
+        wd = qd["working_distance_m"]
+        how = (f"calib.quality's grid (mrcal's uncertainty propagation, sigma {_fmt(qd.get('sigma_px'))} px "
+               f"{qd.get('sigma_source', '')})")
+    else:
+        how = "mrcal.projection_uncertainty (sigma estimated by mrcal from the residuals)"
+        try:
+            um = maps.projection_uncertainty_map(sol.model, wd)
+        except Exception as e:  # a degenerate solve must not take the report down
+            um, umap_note = None, f"Projection uncertainty could not be computed: {e}"
+    if um is not None:
+        where = f"at {wd:g} m" if wd else "at infinity"
+        umap_stats = um.stats()
+        umap_fig = plots.heat_map(um.grid_x, um.grid_y, um.values, imagersize,
+                                  f"Projection uncertainty {where}",
+                                  "px (log scale)", vmax=umap_stats.get("max", 1.0), points=P, log=True)
+        umap_note = (f"Projection uncertainty {where}: worst-direction standard deviation in px, from {how}; "
+                     "orange dots are the observed corners. Uncertainty grows where there were no "
+                     "observations: cover those areas to shrink it.")
+    elif umap_note is None:
+        umap_note = ("No projection-uncertainty map: this model has no mrcal optimization inputs "
+                     f"(backend {sol.backend}); solve with the mrcal backend to get one.")
+
+    dep = maps.pinhole_departure_map(lensmodel, intr, imagersize)
+    dep_stats = dep.stats()
+    dep_fig = plots.heat_map(dep.grid_x, dep.grid_y, dep.values, imagersize,
+                             "Departure from pinhole", "px",
+                             vmax=float(np.nanpercentile(dep.values, 98)) if np.isfinite(dep.values).any() else 1.0,
+                             points=P)
+
+    q = cdoc.get("quality") if isinstance(cdoc.get("quality"), Mapping) else None
+    verdict = q.get("verdict") if q and isinstance(q.get("verdict"), Mapping) else None
+    quality_rows = []
+    if q:
+        for k, v in q.items():
+            if k == "verdict":
+                continue
+            if isinstance(v, Mapping):
+                for k2, v2 in v.items():
+                    if isinstance(v2, (list, tuple)):
+                        continue
+                    if isinstance(v2, Mapping):
+                        quality_rows.append((f"{k}.{k2}", ", ".join(f"{a} {_fmt(b)}" for a, b in v2.items())))
+                    else:
+                        quality_rows.append((f"{k}.{k2}", _fmt(v2)))
+            elif not isinstance(v, (list, tuple)):
+                quality_rows.append((k, _fmt(v)))
+    n_total = int(sum(int(np.isfinite(o.corners[:, 0]).sum()) for o in obs
+                      if o.corners is not None and o.name in used))
+    cover = [o.corners[np.isfinite(o.corners[:, 0])] for o in obs if o.corners is not None and o.name in used]
+    coverage_fig = plots.corner_coverage(cover, imagersize) if cover else None
+    return {
+        "index": icam,
+        "coverage": coverage_fig,
+        "lensmodel": lensmodel,
+        "backend": cdoc.get("backend", sol.backend),
+        "imagersize": imagersize,
+        "rms": rms,
+        "outliers": int(cdoc.get("outliers", sol.outliers)),
+        "n_corners": n_total,
+        "n_used": len(used),
+        "n_images": len(obs),
+        "core": core,
+        "dist": dist,
+        "splined_params": len(intr) - 4 if splined else 0,
+        "verdict": {"pass": bool(verdict.get("pass")), "gates": list(verdict.get("gates") or [])}
+        if verdict is not None else None,
+        "quality": quality_rows,
+        "mpe": q.get("mpe_px") if q and isinstance(q.get("mpe_px"), (int, float)) else None,
+        "quality_notes": [str(n) for n in (q or {}).get("notes") or [] if isinstance(n, str)],
+        "figures": figures,
+        "residual_scale": scale,
+        "thumb_scale": thumb_scale,
+        "uncertainty": {"src": umap_fig, "stats": umap_stats, "note": umap_note},
+        "departure": {"src": dep_fig, "stats": dep_stats},
+        "rows": rows,
+    }
+
+
+def _p95(r: np.ndarray) -> float:
+    m = np.linalg.norm(r, axis=1) if len(r) else np.zeros(0)
+    m = m[np.isfinite(m)]
+    return float(np.percentile(m, 95)) if m.size else 1.0
+
+
+def _flat_config(config: Mapping[str, Any]) -> list[tuple[str, str]]:
+    out = []
+    for k, v in config.items():
+        if v is None or v == {} or v == []:
+            continue
+        if isinstance(v, Mapping):
+            v = ", ".join(f"{a}={b}" for a, b in v.items() if b is not None)
+        out.append((k, str(v)))
+    return out
+
+
+def _subset_context(sub: Any, extras: Mapping[str, Any]) -> dict[str, Any] | None:
+    if not isinstance(sub, Mapping):
+        return None
+    e_all, e_chosen = sub.get("e_all_px"), sub.get("e_chosen_px")
+    bars = None
+    if isinstance(e_all, (int, float)) and isinstance(e_chosen, (int, float)):
+        bars = plots.bars(["all images", "chosen subset"], [float(e_all), float(e_chosen)],
+                          "Objective e", "px", [plots.BAD, plots.GOOD])
+    dropped = [d for d in (sub.get("dropped") or []) if isinstance(d, Mapping)]
+    scalars = [(k, _fmt(v)) for k, v in sub.items()
+               if k not in ("chosen", "dropped") and not isinstance(v, (list, dict, tuple))]
+    diagnosis = [d for d in (sub.get("diagnosis") or []) if isinstance(d, Mapping)]
+    return {
+        "scalars": scalars,
+        "chosen": list(sub.get("chosen") or []),
+        "dropped": dropped,
+        "dropped_extra_keys": sorted({k for d in dropped for k in d
+                                      if not isinstance(d[k], (list, dict))} - {"image", "reason"}),
+        "diagnosis": diagnosis,
+        "diagnosis_keys": [k for k in (diagnosis[0].keys() if diagnosis else [])
+                           if not isinstance(diagnosis[0][k], (list, dict))],
+        "bars": bars,
+        "trace": plots.subset_trace(extras.get("subset_trace", sub.get("trace"))),
+    }
+
+
+def _stereo_context(st: Any, extras: Mapping[str, Any]) -> dict[str, Any] | None:
+    if not isinstance(st, Mapping):
+        return None
+    import mrcal
+
+    ctx: dict[str, Any] = {"scalars": [(k, _fmt(v)) for k, v in st.items()
+                                       if not isinstance(v, (list, dict, tuple))]}
+    if isinstance(st.get("baseline_m"), (int, float)):
+        ctx["baseline_mm"] = 1000.0 * float(st["baseline_m"])
+    for k, v in st.items():  # nested summaries (pairs, rectification, ...) as "key.sub" rows
+        if isinstance(v, Mapping):
+            ctx["scalars"] += [(f"{k}.{k2}", _fmt(v2) if not isinstance(v2, (list, dict)) else
+                                ", ".join(str(x) for x in v2) if isinstance(v2, list) and len(v2) <= 8 else "...")
+                               for k2, v2 in v.items()]
+    rt = st.get("rt_cam1_cam0")
+    if isinstance(rt, (list, tuple)) and len(rt) == 6:
+        rt = np.asarray(rt, dtype=float)
+        rt01 = mrcal.invert_rt(rt)  # cam1 -> cam0: its t is cam1's centre in cam0
+        R01 = mrcal.R_from_r(rt01[:3])
+        ctx["rotation_deg"] = float(np.degrees(np.linalg.norm(rt[:3])))
+        ctx["r"] = rt[:3].tolist()
+        ctx["t"] = rt[3:].tolist()
+        ctx["center1"] = rt01[3:].tolist()
+        ctx["rig"] = plots.rig_top_view(rt01[3:], R01)
+    pair = next((extras[k] for k in ("rectified_preview", "rectified_pair") if extras.get(k) is not None), None)
+    ctx["rectified"] = _image_uri(_with_epipolar_lines(pair))
+    dy = extras.get("epipolar_residuals_px")
+    if dy is not None and np.size(dy):
+        ctx["epipolar_hist"] = plots.residual_histogram_1d(np.asarray(dy, dtype=float).ravel(),
+                                                           "Epipolar error of corner pairs after rectification",
+                                                           "row difference (px)")
+    return ctx
+
+
+def _with_epipolar_lines(pair: Any) -> Any:
+    """A rectified pair (two grey/colour arrays) side by side with
+    horizontal lines (12 over the height): matching features must sit on
+    the same line in both images."""
+    import cv2
+
+    if not (isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(a, np.ndarray) for a in pair)):
+        return pair
+    a, b = (cv2.cvtColor(x, cv2.COLOR_GRAY2BGR) if x.ndim == 2 else x for x in pair)
+    h = min(a.shape[0], b.shape[0])
+    a = cv2.resize(a, (round(a.shape[1] * h / a.shape[0]), h))
+    b = cv2.resize(b, (round(b.shape[1] * h / b.shape[0]), h))
+    img = np.hstack([a, b])
+    step = max(20, h // 12)
+    for y in range(step // 2, h, step):
+        cv2.line(img, (0, y), (img.shape[1] - 1, y), (0, 140, 255), max(1, h // 400))
+    return img
+
+
+def _image_uri(img: Any) -> str | None:
+    """A data URI for an image given as encoded bytes, an ndarray, or a pair
+    of ndarrays (drawn side by side); None for anything else."""
+    import base64
+
+    import cv2
+
+    if img is None:
+        return None
+    if isinstance(img, (bytes, bytearray)):
+        from calib.imageio import sniff_format
+
+        fmt = sniff_format(bytes(img))
+        if fmt not in ("jpeg", "png"):
+            return None
+        return f"data:image/{fmt};base64," + base64.b64encode(bytes(img)).decode("ascii")
+    if isinstance(img, (list, tuple)) and len(img) == 2 and all(isinstance(a, np.ndarray) for a in img):
+        h = min(a.shape[0] for a in img)
+        img = np.hstack([cv2.resize(a, (round(a.shape[1] * h / a.shape[0]), h)) for a in img])
+    if isinstance(img, np.ndarray):
+        if img.shape[1] > 1280:
+            img = cv2.resize(img, (1280, round(img.shape[0] * 1280 / img.shape[1])), interpolation=cv2.INTER_AREA)
+        ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        return "data:image/jpeg;base64," + base64.b64encode(enc.tobytes()).decode("ascii") if ok else None
+    return None
