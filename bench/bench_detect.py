@@ -1,0 +1,144 @@
+"""Corner detection on large station images: time and accuracy per variant.
+
+Renders N (default 20) 4000x3000 chessboard images seen by a known
+LENSMODEL_OPENCV8 camera (calib.synthetic; cached as PNG under the system
+temp dir), then runs, in the same process and run:
+
+- baseline: findChessboardCornersSB with ACCURACY at full resolution
+  (~12 s/image, so by default on the first 3 images, extrapolated to N);
+- classic: findChessboardCorners + cornerSubPix (11x11) at full resolution;
+- fast path: calib.detect.detect_images (search a reduced copy, refine at
+  full resolution), with the worker threads given (default 2), on decoded
+  pixels and separately from PNG and JPEG (q95) bytes (decode included).
+
+Prints wall time (total for N images) and corner error (RMS and max over
+all corners, px, against the exact projections). Target (issue 2): fast
+path < 3 s for 20 images on 2 cores, error no worse than the baseline's.
+
+    .venv/bin/python bench/bench_detect.py [--n 20] [--baseline-n 3] [--workers 2]
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from calib.boards import parse_board  # noqa: E402
+from calib.detect import canonical_order, detect_images  # noqa: E402
+from calib.synthetic import board_poses, project_corners, render_view, truth_model, ray_grid  # noqa: E402
+from calib.types import ImageInput  # noqa: E402
+
+BOARD = parse_board("chessboard:9x6:0.03")
+SIZE = (4000, 3000)
+SEED = 1
+
+
+def rendered_set(n: int) -> tuple[list[Path], np.ndarray]:
+    """Render (or reuse) n images; returns (PNG paths, truth (n, N, 2))."""
+    model = truth_model("LENSMODEL_OPENCV8", SIZE)
+    key = hashlib.sha1(f"{BOARD}-{SIZE}-{SEED}-{n}-v1".encode()).hexdigest()[:12]
+    cache = Path(tempfile.gettempdir()) / f"calsvc-bench-detect-{key}"
+    cache.mkdir(exist_ok=True)
+    rt = board_poses(model, BOARD, n, SEED)
+    truth = project_corners(model, BOARD, rt)
+    paths = [cache / f"render-{i:03d}.png" for i in range(n)]
+    missing = [i for i, p in enumerate(paths) if not p.exists()]
+    if missing:
+        t0 = time.perf_counter()
+        rays = ray_grid(model)
+        for i in missing:
+            img, _ = render_view(model, BOARD, rt[i], SEED + 1000 + i, rays=rays)
+            cv2.imwrite(str(paths[i]), img)
+        print(f"rendered {len(missing)} images in {time.perf_counter() - t0:.1f} s -> {cache}")
+    return paths, truth
+
+
+def errors(found: list[np.ndarray | None], truth: np.ndarray) -> tuple[float, float, int]:
+    """(RMS px, max px, number found) over the found boards' corners."""
+    d = [np.linalg.norm(c - q, axis=-1) for c, q in zip(found, truth) if c is not None]
+    if not d:
+        return float("nan"), float("nan"), 0
+    a = np.concatenate(d)
+    return float(np.sqrt(np.mean(a**2))), float(a.max()), len(d)
+
+
+def sb_accuracy(gray: np.ndarray) -> np.ndarray | None:
+    ok, c = cv2.findChessboardCornersSB(gray, (BOARD.cols, BOARD.rows), flags=cv2.CALIB_CB_ACCURACY)
+    return canonical_order(c.reshape(-1, 2), BOARD) if ok else None
+
+
+def classic(gray: np.ndarray) -> np.ndarray | None:
+    ok, c = cv2.findChessboardCorners(
+        gray, (BOARD.cols, BOARD.rows), flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
+    if not ok:
+        return None
+    cv2.cornerSubPix(gray, c, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4))
+    return canonical_order(c.reshape(-1, 2), BOARD)
+
+
+def row(name: str, seconds: float, n: int, err: tuple[float, float, int], note: str = "") -> None:
+    rms, mx, found = err
+    print(f"{name:<34} {seconds:8.2f} s {seconds / n * 1000:8.0f} ms/img  found {found:2d}/{n:<2d}"
+          f"  rms {rms:.4f} px  max {mx:.4f} px  {note}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=20)
+    ap.add_argument("--baseline-n", type=int, default=3, help="images for the slow SB+ACCURACY baseline")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+
+    paths, truth = rendered_set(args.n)
+    grays = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+    data = [p.read_bytes() for p in paths]
+    jpegs = [cv2.imencode(".jpg", g, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes() for g in grays]
+    print(f"{args.n} images {SIZE[0]}x{SIZE[1]}, board {BOARD}, cv2 {cv2.__version__}, "
+          f"cv2 threads {cv2.getNumThreads()}, detect workers {args.workers}")
+
+    nb = min(args.baseline_n, args.n)
+    t0 = time.perf_counter()
+    base = [sb_accuracy(g) for g in grays[:nb]]
+    t_base = time.perf_counter() - t0
+    e_base = errors(base, truth[:nb])
+    row("SB+ACCURACY full res (baseline)", t_base, nb, e_base,
+        f"-> {t_base / nb * args.n:.1f} s for {args.n} (extrapolated)")
+
+    t0 = time.perf_counter()
+    cl = [classic(g) for g in grays]
+    row("classic+cornerSubPix full res", time.perf_counter() - t0, args.n, errors(cl, truth))
+
+    t0 = time.perf_counter()
+    views = detect_images([ImageInput(p.name, pixels=g) for p, g in zip(paths, grays)], BOARD, workers=args.workers)
+    t_fast = time.perf_counter() - t0
+    e_fast = errors([v.corners for v in views], truth)
+    row("fast path (pixels)", t_fast, args.n, e_fast, f"detectors {sorted({v.detector for v in views})}")
+    e_fast_b = errors([v.corners for v in views[:nb]], truth[:nb])
+    row(f"  same, on the baseline's {nb} images", t_fast * nb / args.n, nb, e_fast_b, "(time pro rata)")
+
+    t0 = time.perf_counter()
+    views = detect_images([ImageInput(p.name, d) for p, d in zip(paths, data)], BOARD, workers=args.workers)
+    t_png = time.perf_counter() - t0
+    row("fast path (PNG bytes, decode incl.)", t_png, args.n, errors([v.corners for v in views], truth))
+
+    t0 = time.perf_counter()
+    views = detect_images([ImageInput(p.name, d) for p, d in zip(paths, jpegs)], BOARD, workers=args.workers)
+    row("fast path (JPEG q95, decode incl.)", time.perf_counter() - t0, args.n, errors([v.corners for v in views], truth))
+
+    speedup = (t_base / nb * args.n) / t_fast
+    print(f"\nfast path vs baseline: {speedup:.0f}x faster; error rms on the same {nb} images "
+          f"{e_fast_b[0]:.4f} vs {e_base[0]:.4f} px ({'not worse' if e_fast_b[0] <= e_base[0] else 'WORSE'}); "
+          f"target < 3 s for 20: {'met' if t_fast * 20 / args.n < 3 else 'NOT met'} ({t_fast:.2f} s)")
+
+
+if __name__ == "__main__":
+    main()
