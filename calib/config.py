@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from .boards import BoardSpec, parse_board
 from .errors import BoardSpecError
 
 DEFAULT_LENSMODEL = "LENSMODEL_OPENCV8"
+# OpenCV's fisheye model (Kannala-Brandt, 4 coefficients): mrcal has no such
+# lens model, so it is only available with backend="opencv" (calib/opencv_fisheye.py).
+OPENCV_FISHEYE = "OPENCV_FISHEYE"
 
 
 class SubsetConfig(BaseModel):
@@ -52,6 +55,8 @@ class CalibrationConfig(BaseModel):
     @field_validator("lensmodel")
     @classmethod
     def _lensmodel_ok(cls, v: str) -> str:
+        if v == OPENCV_FISHEYE:  # cv2.fisheye (Kannala-Brandt), OpenCV backend only
+            return v
         import mrcal
 
         try:
@@ -60,9 +65,18 @@ class CalibrationConfig(BaseModel):
             raise ValueError(f"unknown lens model {v!r}") from None
         return v
 
+    @model_validator(mode="after")
+    def _fisheye_needs_opencv(self) -> "CalibrationConfig":
+        if self.lensmodel == OPENCV_FISHEYE and self.backend != "opencv":
+            raise ValueError(
+                "lensmodel OPENCV_FISHEYE needs backend 'opencv'; with mrcal use "
+                "LENSMODEL_OPENCV8 or LENSMODEL_SPLINED_STEREOGRAPHIC_*"
+            )
+        return self
+
     @property
     def board_spec(self) -> BoardSpec:
         return parse_board(self.board)
 
 
-__all__ = ["CalibrationConfig", "SubsetConfig", "BoardSpecError", "DEFAULT_LENSMODEL"]
+__all__ = ["CalibrationConfig", "SubsetConfig", "BoardSpecError", "DEFAULT_LENSMODEL", "OPENCV_FISHEYE"]

@@ -59,3 +59,30 @@ def test_stereo_job_succeeds(server: Server, datasets: Path) -> None:
             assert m.status_code == 200
             lensmodel, intr = mrcal.cameramodel(io.StringIO(m.text)).intrinsics()
             assert abs(intr[0] / 535.9 - 1) < 0.02  # both cameras of this rig have fx ~ 536 px
+        # the rig in each consumer's format, read back with that consumer's parser
+        jid = job["id"]
+        baseline = job["result"]["stereo"]["baseline_m"]
+        assert 0.07 < baseline < 0.10  # this rig's baseline is ~83 mm (3.3 squares of 25 mm)
+        r = c.get(f"/api/v1/calibrations/{jid}/stereo", params={"format": "opencv-yaml"})
+        assert r.status_code == 200, r.text
+        import tempfile
+
+        import cv2
+        import numpy as np
+        import yaml
+
+        with tempfile.NamedTemporaryFile("w", suffix=".yml") as f:
+            f.write(r.text)
+            f.flush()
+            fs = cv2.FileStorage(f.name, cv2.FILE_STORAGE_READ)
+            T = fs.getNode("T").mat().ravel()
+            assert all(fs.getNode(k).mat() is not None for k in ("R", "E", "F", "R1", "R2", "P1", "P2", "Q"))
+            fs.release()
+        assert abs(np.linalg.norm(T) - baseline) < 1e-6 * max(1.0, baseline) or abs(np.linalg.norm(T) / baseline - 1) < 1e-3
+        kal = yaml.safe_load(c.get(f"/api/v1/calibrations/{jid}/stereo", params={"format": "kalibr"}).text)
+        assert {"cam0", "cam1"} <= set(kal) and "T_cn_cnm1" in kal["cam1"]
+        assert abs(np.linalg.norm(np.array(kal["cam1"]["T_cn_cnm1"])[:3, 3]) / baseline - 1) < 1e-3
+        ros = c.get(f"/api/v1/calibrations/{jid}/stereo", params={"format": "ros"})
+        assert ros.status_code == 200 and "camera_matrix" in ros.text and "projection_matrix" in ros.text
+        assert_error_shape(c.get(f"/api/v1/calibrations/{jid}/stereo", params={"format": "bogus"}), 422,
+                           "unsupported_format")
