@@ -37,7 +37,8 @@ class CalibrationConfig(BaseModel):
     backend: Literal["mrcal", "opencv"] = "mrcal"
     station: str | None = Field(None, max_length=200)
     camera_serials: list[str] = Field(default_factory=list, max_length=2)
-    subset: SubsetConfig = Field(default_factory=lambda: SubsetConfig(method="none"))
+    # on by default: views that do not belong are found and dropped (issues 4, 7)
+    subset: SubsetConfig = Field(default_factory=SubsetConfig)
     # quality (papers.md part A): pixel-noise prior, working distance, gates
     sigma_px: float | None = Field(None, gt=0)
     working_distance_m: float | None = Field(None, gt=0)

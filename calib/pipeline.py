@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .boards import BoardSpec
-from .config import CalibrationConfig
+from .config import OPENCV_FISHEYE, CalibrationConfig
 from .errors import ConfigError, TooFewViewsError
 from .types import CameraSolution, ImageInput, ProgressFn, ViewObservation, no_progress
 
@@ -77,7 +77,28 @@ def run_pipeline(
 
         observations.append(detect_images(imgs, board, cam_progress, workers=workers))
         offset += len(imgs)
-    return run_pipeline_from_observations(config, observations, progress)
+    result = run_pipeline_from_observations(config, observations, progress)
+    if config.mode == "stereo":
+        _add_rectified_preview(result, images)
+    return result
+
+
+def _add_rectified_preview(result: PipelineResult, images: list[list[ImageInput]]) -> None:
+    """Rectify the stereo pair calib.stereo chose for the report's preview
+    (extras["rectified_preview"]: two grey uint8 (H, W) images)."""
+    names = result.extras.get("preview_pair_names")
+    if not names or "rectified_models" not in result.extras:
+        return
+    from .imageio import as_gray, decode_gray
+    from .stereo import rectified_preview
+
+    grays = []
+    for cam, name in enumerate(names):
+        img = next((i for i in images[cam] if i.name == name), None)
+        if img is None:
+            return
+        grays.append(as_gray(img.pixels, name) if img.pixels is not None else decode_gray(img.data, name))
+    result.extras["rectified_preview"] = rectified_preview(result.cameras, result.extras["rectified_models"], *grays)
 
 
 def run_pipeline_from_observations(
@@ -104,28 +125,28 @@ def run_pipeline_from_observations(
     if len(usable) < MIN_VIEWS:
         raise TooFewViewsError(too_few_message(views), {"rejected": rejected_list(views)})
 
-    # HOOK(subset search, papers.md part B): when config.subset.method != "none",
-    # choose the view subset here (calib.subset, wired by the lead) and pass
-    # only the chosen views to solve_mono(); record its summary in
-    # document["subset"] and its traces in extras.
+    extras: dict[str, Any] = {}
+    subset_doc = None
+    if config.subset.method != "none":
+        subset_doc, chosen = _search_subset([usable], board, config, [imagersize], progress, extras)
+        usable = [v for v in usable if v.name in chosen]
     progress("solve", 0, 1)
     solution = solve_mono(usable, board, config.lensmodel, config.backend, imagersize, seed=config.seed)
     progress("solve", 1, 1)
 
     cam_doc = camera_document(solution, views)
-    # HOOK(quality assessment, papers.md part A / issue 5): compute the
-    # quality figures from `solution` (its model carries optimization_inputs)
-    # and config.sigma_px / working_distance_m / gates here; store them in
-    # cam_doc["quality"] and the maps in extras.
+    progress("quality", 0, 1)
+    cam_doc["quality"], quality_extras = _assess(solution, usable, board, config)
+    extras.update(quality_extras)
+    progress("quality", 1, 1)
     document = {
         "cameras": [cam_doc],
         "config": config.model_dump(mode="json"),
         "versions": _versions(),
     }
-    if config.subset.method != "none":
-        # honest until the HOOK above is wired: the search was asked for, not run
-        document["subset"] = {"method": config.subset.method, "status": "not run (not wired into the pipeline yet)"}
-    return PipelineResult(document=document, cameras=[solution], observations=[views])
+    if subset_doc is not None:
+        document["subset"] = subset_doc
+    return PipelineResult(document=document, cameras=[solution], observations=[views], extras=extras)
 
 
 def solve_mono(
@@ -143,6 +164,10 @@ def solve_mono(
         from .mrcal_backend import calibrate_mrcal
 
         return calibrate_mrcal(views, board, lensmodel, imagersize, seed=seed)
+    if backend == "opencv" and lensmodel == OPENCV_FISHEYE:
+        from .opencv_fisheye import calibrate_fisheye
+
+        return calibrate_fisheye(views, board, imagersize)
     if backend == "opencv":
         from .opencv_backend import calibrate_opencv
 
@@ -238,16 +263,78 @@ def _run_stereo(
     fn = getattr(stereo, "calibrate_stereo", None)
     if fn is None:
         raise ConfigError("stereo calibration is not available in this build (calib.stereo.calibrate_stereo missing)")
+    board = config.board_spec
+    obs0, obs1 = observations
+    subset_doc = None
+    subset_extras: dict[str, Any] = {}
+    if config.subset.method != "none":
+        sizes = [resolve_imagersize(o, config.imagersize) for o in observations]
+        subset_doc, chosen = _search_subset(
+            [list(obs0), list(obs1)], board, config, sizes, progress, subset_extras, paired=True
+        )
+        # a pair is kept or dropped together; views seen by one camera only
+        # are not part of the paired search and stay in
+        keep = [i for i, (a, b) in enumerate(zip(obs0, obs1)) if a.name in chosen or not (a.usable and b.usable)]
+        obs0, obs1 = [obs0[i] for i in keep], [obs1[i] for i in keep]
     progress("solve", 0, 1)
-    cams, stereo_doc, extras = fn(config, observations[0], observations[1])
+    cams, stereo_doc, extras = fn(config, obs0, obs1)
     progress("solve", 1, 1)
+    extras = dict(extras)
+    extras.update(subset_extras)
+    cam_docs = [camera_document(c, views) for c, views in zip(cams, observations)]
+    progress("quality", 0, len(cams))
+    per_cam_extras = []
+    for i, (cam, views) in enumerate(zip(cams, (obs0, obs1))):
+        cam_docs[i]["quality"], qx = _assess(cam, [v for v in views if v.usable], board, config)
+        per_cam_extras.append(qx)
+        progress("quality", i + 1, len(cams))
+    extras["cameras"] = per_cam_extras
     document = {
-        "cameras": [camera_document(c, views) for c, views in zip(cams, observations)],
+        "cameras": cam_docs,
         "stereo": stereo_doc,
         "config": config.model_dump(mode="json"),
         "versions": _versions(),
     }
+    if subset_doc is not None:
+        document["subset"] = subset_doc
     return PipelineResult(document=document, cameras=list(cams), observations=observations, extras=extras)
+
+
+def _search_subset(
+    cams: list[list[ViewObservation]],
+    board: BoardSpec,
+    config: CalibrationConfig,
+    imagersizes: list[tuple[int, int]],
+    progress: ProgressFn,
+    extras: dict[str, Any],
+    *,
+    paired: bool = False,
+) -> tuple[dict[str, Any], set[str]]:
+    """Best-subset search (papers.md part B, calib.subset): the subset
+    document and the chosen view names (camera 0's for stereo pairs). The
+    search trace and per-view diagnosis go into ``extras``."""
+    from .subset.api import search_subset
+
+    lensmodel = config.lensmodel
+    if lensmodel == OPENCV_FISHEYE:
+        # the search scores views with its own solver; a rational OpenCV model
+        # stands in for the fisheye one there, the final solve uses the real one
+        lensmodel = "LENSMODEL_OPENCV8"
+    res = search_subset(
+        cams if paired else cams[0], board, lensmodel, imagersizes if paired else imagersizes[0],
+        config.backend, config.subset, progress,
+    )
+    extras["subset_trace"] = [(int(n), float(e)) for n, e in res.trace]
+    return res.document, set(res.chosen)
+
+
+def _assess(
+    solution: CameraSolution, views: list[ViewObservation], board: BoardSpec, config: CalibrationConfig
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Trust figures of one camera (papers.md part A, calib.quality)."""
+    from .quality.api import assess_camera
+
+    return assess_camera(solution, views, board, config)
 
 
 def _n_cameras(config: CalibrationConfig) -> int:
