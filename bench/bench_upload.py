@@ -65,6 +65,10 @@ def main() -> int:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         env = {**os.environ, "CALSVC_MAX_UPLOAD_BYTES": str(4 * total)}
+        token = subprocess.run([str(CALSVC), "keys", "create", "--data-dir", str(tmp / "data"), "--station", "bench",
+                                "--scope", "submit,read"], env=env, check=True, capture_output=True,
+                               text=True).stdout.strip().splitlines()[-1]
+        auth = {"Authorization": f"Bearer {token}"}
         proc = subprocess.Popen([str(CALSVC), "serve", "--data-dir", str(tmp / "data"), "--port", str(port),
                                  "--workers", "0"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url = f"http://127.0.0.1:{port}"
@@ -91,7 +95,7 @@ def main() -> int:
                 th.start()
                 handles = [open(p, "rb") for p in imgs]
                 t0 = time.perf_counter()
-                r = httpx.post(url + "/api/v1/calibrations", timeout=300,
+                r = httpx.post(url + "/api/v1/calibrations", timeout=300, headers=auth,
                                data={"config": json.dumps({"board": "chessboard:9x6:0.025"})},
                                files=[("images", (p.name, h, "image/png")) for p, h in zip(imgs, handles)])
                 dt = time.perf_counter() - t0

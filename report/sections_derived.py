@@ -114,23 +114,41 @@ def rerun_section(parent_id: str, parent_doc: Mapping[str, Any], child_doc: Mapp
     return render_section("Re-run: what changed", "\n".join(parts))
 
 
+def rerun_link_section(child_id: str, changes: list[dict[str, Any]], child_doc: Mapping[str, Any]) -> str:
+    """The card added to the PARENT's report: a link to a re-run and what it changed."""
+    what = ", ".join(f"{c['key']} = {c['after']}" for c in changes) or "the same config"
+    rms = [cam.get("rms_px") for cam in child_doc.get("cameras") or []]
+    return render_section(f"Re-run {child_id[:8]}", f"<p class='rerun-link'>Re-run <a href='/reports/"
+                          f"{_html.escape(child_id)}'>{_html.escape(child_id)}</a> with "
+                          f"{_html.escape(what)}: RMS {_html.escape(', '.join(_fmt(r) for r in rms))} px.</p>")
+
+
 # ------------------------------------------------------- stereo error model
-def array_map(values: np.ndarray, title: str, label: str, symmetric: bool = False) -> str:
+def array_map(values: np.ndarray, title: str, label: str, symmetric: bool = False, from_zero: bool = True,
+              extent_wh: tuple[int, int] | None = None) -> str:
     """An (H, W) float map (NaN = no data) drawn as an image with a colour
-    bar, decimated to at most MAP_MAX_COLS columns; a data URI."""
+    bar, decimated to at most MAP_MAX_COLS columns; a data URI.
+    symmetric: a diverging scale centred on 0 (signed fields);
+    from_zero: the scale starts at 0 (else at the 1st percentile);
+    extent_wh: the image size in px the map covers (default: its shape)."""
     v = np.asarray(values, dtype=float)
     step = max(1, int(np.ceil(v.shape[1] / MAP_MAX_COLS)))
     v = v[::step, ::step]
     finite = v[np.isfinite(v)]
-    h, w = values.shape
-    fig, ax = plots._figure(5.6, 4.3 * h / w + 0.8, (0.6, 0.3, 0.5, 0.3))
+    w, h = extent_wh or (values.shape[1], values.shape[0])
+    fig, ax = plots._figure(5.6, 4.3 * h / w + 0.8, (0.6, 1.0, 0.5, 0.3))
     if symmetric:
         lim = float(np.percentile(np.abs(finite), 99)) if finite.size else 1.0
         kw = {"cmap": "RdBu_r", "vmin": -max(lim, 1e-9), "vmax": max(lim, 1e-9)}
     else:
         top = float(np.percentile(finite, 99)) if finite.size else 1.0
-        kw = {"cmap": "viridis", "vmin": 0.0 if not finite.size or finite.min() >= 0 else float(finite.min()),
-              "vmax": max(top, 1e-9)}
+        if not finite.size:
+            low = 0.0
+        elif from_zero and finite.min() >= 0:
+            low = 0.0
+        else:
+            low = float(np.percentile(finite, 1))
+        kw = {"cmap": "viridis", "vmin": low, "vmax": max(top, low + 1e-9)}
     im = ax.imshow(v, extent=(0, w, h, 0), interpolation="nearest", **kw)
     fig.colorbar(im, ax=ax, label=label, shrink=0.9, fraction=0.05, pad=0.03)
     ax.set_title(title)
@@ -195,9 +213,8 @@ def selfcal_section(doc: Mapping[str, Any], job_id: str, parent_id: str) -> str:
     surf = np.asarray(doc.get("prediction_surface") or [], dtype=float)
     size = doc.get("rectified_imagersize")
     if surf.ndim == 2 and surf.size and size:
-        w, h = int(size[0]), int(size[1])
-        gx, gy = np.linspace(0, w - 1, surf.shape[1]), np.linspace(0, h - 1, surf.shape[0])
-        uri = plots.heat_map(gx, gy, surf, (w, h), "prediction surface (rectified left image)", "px")
+        uri = array_map(surf, "prediction surface (rectified left image)", "px", from_zero=False,
+                        extent_wh=(int(size[0]), int(size[1])))
         parts.append(f"<img class='selfcal-surface' alt='prediction surface' src='{uri}'>")
     return render_section("Stereo self-calibration", "\n".join(parts))
 

@@ -15,6 +15,9 @@ from store.gc import collect_garbage
 
 from .errors import install_error_handlers
 from .routes import calibrations, health, models, reports
+from .routes import report_link
+from .routes import stereo_exports
+from .routes import derived
 from .settings import Settings
 
 log = logging.getLogger(__name__)
@@ -46,6 +49,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(calibrations.router)
     app.include_router(models.router)
     app.include_router(reports.router)
+    app.include_router(report_link.router)
+    app.include_router(stereo_exports.router)
+    app.include_router(derived.router)
     return app
 
 

@@ -4,6 +4,7 @@ Every field carries a description: it is the documentation of the setting."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -30,6 +31,10 @@ class Settings(BaseSettings):
     detect_threads: int | None = Field(None, ge=1, description="Corner-detection threads per worker (default: CPUs).")
     require_workers: bool = Field(False, description="/healthz answers 503 until a worker process is alive "
                                                      "(set by `calsvc serve` when it starts workers).")
+    auth: Literal["on", "off"] = Field("on", description="API keys required on every route but /healthz "
+                                       "(`on`); `off` only for a local demo or development.")
+    report_link_seconds: float = Field(3600.0, gt=0, le=30 * 86400,
+                                       description="Lifetime of a signed report link (report-link route).")
 
     @property
     def db_file(self) -> Path:

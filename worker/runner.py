@@ -19,6 +19,8 @@ from store.jobs import Claim, fail_job, job_inputs, set_progress
 from store.results import ResultSet, complete_job
 
 from .artifacts import corners_vnl_text, jsonable, model_text, render_report_html
+from .derived import is_derived, run_derived_job  # re-runs, error models, selfcal (by job kind)
+from .provenance import provenance
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +52,8 @@ def run_claimed_job(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim,
                     progress_min_interval: float = 0.5, detect_threads: int | None = None) -> str:
     """Execute ``claim`` to a terminal state; returns "succeeded", "failed"
     or "lost" (someone else owns the job now; nothing was written)."""
+    if is_derived(conn, claim):
+        return run_derived_job(conn, blobs, claim, progress_min_interval, detect_threads)
     progress = ThrottledProgress(conn, claim, progress_min_interval)
     try:
         config = CalibrationConfig.model_validate(claim.config)
@@ -61,6 +65,8 @@ def run_claimed_job(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim,
             result = run_pipeline_from_observations(config, observations, progress)
         else:
             result = _run_images(config, images, progress, detect_threads)
+        result.document["provenance"] = provenance(
+            conn, claim, config, inputs, corners_source="uploaded" if claim.input_kind == "corners" else "detected")
         progress("report", 0, 1)
         result_set = store_artifacts(blobs, result, images)
         progress("report", 1, 1)

@@ -14,6 +14,7 @@ from starlette.concurrency import run_in_threadpool
 from store import connect
 from store.jobs import cancel_job, get_job, list_jobs
 
+from ..auth import ReadKey, SubmitKey, check_station_claim, list_station, visible_job
 from ..deps import BlobsDep, ConnDep, SettingsDep
 from ..errors import ApiError, ErrorResponse, not_found
 from ..schemas import Accepted, Job, JobPage
@@ -23,7 +24,7 @@ from ..views import API, job_snapshot, job_summary, job_view
 
 router = APIRouter(prefix=API, tags=["calibrations"])
 
-_ERRORS = {s: {"model": ErrorResponse} for s in (404, 409, 413, 415, 422)}
+_ERRORS = {s: {"model": ErrorResponse} for s in (401, 403, 404, 409, 413, 415, 422)}
 
 _UPLOAD_BODY = {
     "requestBody": {
@@ -50,7 +51,7 @@ _UPLOAD_BODY = {
 @router.post("", status_code=202, response_model=Accepted, openapi_extra=_UPLOAD_BODY,
              responses=_ERRORS, summary="Submit a calibration job")
 async def create_calibration(
-    request: Request, settings: SettingsDep, blobs: BlobsDep,
+    request: Request, settings: SettingsDep, blobs: BlobsDep, principal: SubmitKey,
     idempotency_key: Annotated[str | None, Header(max_length=200)] = None,
 ) -> JSONResponse:
     """Receive the upload (streamed to disk), check it, queue the job. No
@@ -60,11 +61,14 @@ async def create_calibration(
         max_field_bytes=settings.max_config_bytes, file_fields=FILE_FIELDS, text_fields=TEXT_FIELDS,
         max_file_bytes=settings.max_file_bytes)
     try:
+        check_station_claim(principal, upload.fields.get("config"))
+
         def _submit():  # blocking: decoding, fsync, SQL
             conn = connect(settings.db_file)
             try:
                 return submit(conn, blobs, upload, max_attempts=settings.max_attempts,
-                              idempotency_key=idempotency_key)
+                              idempotency_key=idempotency_key, idempotency_scope=principal.idempotency_scope,
+                              station=principal.submit_station)
             finally:
                 conn.close()
 
@@ -84,12 +88,15 @@ async def create_calibration(
 
 @router.get("", response_model=JobPage, responses=_ERRORS, summary="List calibration jobs, newest first")
 def list_calibrations(
-    conn: ConnDep,
+    conn: ConnDep, principal: ReadKey,
     station: Annotated[str | None, Query(max_length=200)] = None,
     camera_serial: Annotated[str | None, Query(max_length=200)] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     cursor: Annotated[str | None, Query(max_length=500)] = None,
 ) -> dict:
+    station, nothing = list_station(principal, station)
+    if nothing:
+        return {"items": [], "next_cursor": None}
     try:
         jobs, nxt = list_jobs(conn, station=station, camera_serial=camera_serial, limit=limit, cursor=cursor)
     except ValueError as e:
@@ -98,18 +105,14 @@ def list_calibrations(
 
 
 @router.get("/{job_id}", response_model=Job, responses=_ERRORS, summary="A job: status, progress, result")
-def get_calibration(job_id: str, conn: ConnDep) -> dict:
-    job = get_job(conn, job_id)
-    if job is None:
-        raise not_found("calibration", job_id)
+def get_calibration(job_id: str, conn: ConnDep, principal: ReadKey) -> dict:
+    job = visible_job(conn, job_id, principal)
     return job_view(conn, job)
 
 
 @router.post("/{job_id}/cancel", response_model=Job, responses=_ERRORS, summary="Cancel a queued or running job")
-def cancel_calibration(job_id: str, conn: ConnDep) -> dict:
-    job = get_job(conn, job_id)
-    if job is None:
-        raise not_found("calibration", job_id)
+def cancel_calibration(job_id: str, conn: ConnDep, principal: SubmitKey) -> dict:
+    job = visible_job(conn, job_id, principal)
     if not cancel_job(conn, job_id):
         raise ApiError(409, "already_finished", f"calibration {job_id!r} is already {job.status}")
     job = get_job(conn, job_id)
@@ -119,7 +122,8 @@ def cancel_calibration(job_id: str, conn: ConnDep) -> dict:
 
 @router.get("/{job_id}/events", responses={200: {"content": {"text/event-stream": {}}}, **_ERRORS},
             summary="Server-sent events: progress and status until the job ends")
-async def calibration_events(job_id: str, request: Request, settings: SettingsDep) -> StreamingResponse:
+async def calibration_events(job_id: str, request: Request, settings: SettingsDep,
+                             principal: ReadKey) -> StreamingResponse:
     """Events: ``status`` (state changed), ``progress`` (stage/done/total
     changed), both with the job snapshot as data; a final ``end`` event with
     the full job once it is terminal. Comments keep idle connections alive."""
@@ -129,7 +133,7 @@ async def calibration_events(job_id: str, request: Request, settings: SettingsDe
     except BaseException:
         conn.close()
         raise
-    if first is None:
+    if first is None or not principal.can_see(first):
         conn.close()
         raise not_found("calibration", job_id)
 

@@ -9,6 +9,7 @@ from fastapi.responses import Response
 from store.jobs import get_job
 from store.results import get_result
 
+from ..auth import ReadKey, visible_job
 from ..deps import BlobsDep, ConnDep
 from ..errors import ApiError, ErrorResponse, not_found
 from ..exports import EXPORTS, export_model
@@ -19,12 +20,10 @@ router = APIRouter(prefix=API, tags=["models"])
 
 @router.get("/{job_id}/model/{camera}", summary="Download a camera model",
             responses={200: {"content": {"text/plain": {}, "application/x-yaml": {}}},
-                       **{s: {"model": ErrorResponse} for s in (404, 409, 422)}})
-def get_model(job_id: str, camera: int, conn: ConnDep, blobs: BlobsDep,
+                       **{s: {"model": ErrorResponse} for s in (401, 403, 404, 409, 422)}})
+def get_model(job_id: str, camera: int, conn: ConnDep, blobs: BlobsDep, principal: ReadKey,
               format: Annotated[str, Query(description=f"one of {sorted(EXPORTS)}")] = "cameramodel") -> Response:
-    job = get_job(conn, job_id)
-    if job is None:
-        raise not_found("calibration", job_id)
+    job = visible_job(conn, job_id, principal)
     if format not in EXPORTS:
         raise ApiError(422, "unsupported_format", f"unknown format {format!r}; one of {sorted(EXPORTS)}")
     if job.status != "succeeded":
@@ -42,11 +41,9 @@ def get_model(job_id: str, camera: int, conn: ConnDep, blobs: BlobsDep,
 
 
 @router.get("/{job_id}/corners", summary="The detected corners as mrcal corners.vnl",
-            responses={200: {"content": {"text/plain": {}}}, **{s: {"model": ErrorResponse} for s in (404, 409)}})
-def get_corners(job_id: str, conn: ConnDep, blobs: BlobsDep) -> Response:
-    job = get_job(conn, job_id)
-    if job is None:
-        raise not_found("calibration", job_id)
+            responses={200: {"content": {"text/plain": {}}}, **{s: {"model": ErrorResponse} for s in (401, 403, 404, 409)}})
+def get_corners(job_id: str, conn: ConnDep, blobs: BlobsDep, principal: ReadKey) -> Response:
+    job = visible_job(conn, job_id, principal)
     if job.status != "succeeded":
         raise ApiError(409, "not_ready", f"calibration {job_id!r} is {job.status}", {"status": job.status})
     result = get_result(conn, job_id)

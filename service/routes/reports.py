@@ -3,25 +3,42 @@ from __future__ import annotations
 
 import re
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse
 
 from store.jobs import get_job
 from store.results import get_result, report_sections
 
-from ..deps import BlobsDep, ConnDep
+from ..auth import principal_of, visible_job
+from ..deps import BlobsDep, ConnDep, SettingsDep
 from ..errors import ApiError, ErrorResponse, not_found
+from ..report_links import report_secret, verify_report_token
 
 router = APIRouter(tags=["reports"])
 _BODY_END = re.compile(r"</body\s*>", re.IGNORECASE)
 
 
 @router.get("/reports/{job_id}", response_class=HTMLResponse, summary="The HTML report of a job",
-            responses={404: {"model": ErrorResponse}})
-def get_report(job_id: str, conn: ConnDep, blobs: BlobsDep) -> HTMLResponse:
-    job = get_job(conn, job_id)
-    if job is None:
-        raise not_found("calibration", job_id)
+            responses={s: {"model": ErrorResponse} for s in (401, 403, 404)})
+def get_report(job_id: str, request: Request, conn: ConnDep, blobs: BlobsDep, settings: SettingsDep,
+               token: Annotated[str | None, Query(max_length=200, description="signed link token "
+                                                  "(from the report-link route) instead of an API key")] = None,
+               ) -> HTMLResponse:
+    """Opens with an API key (read scope) or with ``?token=`` of a signed link."""
+    if token is not None:
+        if not verify_report_token(report_secret(request), job_id, token):
+            raise ApiError(401, "invalid_link", "this report link is invalid or has expired; "
+                           "ask for a new one (GET /api/v1/calibrations/{id}/report-link)")
+        job = get_job(conn, job_id)
+        if job is None:
+            raise not_found("calibration", job_id)
+    else:
+        principal = principal_of(request, conn, settings.auth)
+        if not principal.has("read"):
+            raise ApiError(403, "missing_scope", "this API key lacks the 'read' scope", {"required": "read"})
+        job = visible_job(conn, job_id, principal)
     result = get_result(conn, job_id) if job.status == "succeeded" else None
     if result is None:
         if job.status == "failed":

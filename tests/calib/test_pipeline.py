@@ -57,7 +57,10 @@ def test_document_contract(mono_result, left_images) -> None:
     # progress: every image, then the solve
     det = [c for c in calls if c[0] == "detect"]
     assert det[0] == ("detect", 0, 13) and det[-1] == ("detect", 13, 13)
-    assert calls[-2:] == [("solve", 0, 1), ("solve", 1, 1)]
+    stages = [c for c in calls if c[0] != "detect"]
+    i = stages.index(("solve", 0, 1))
+    assert stages[i + 1] == ("solve", 1, 1)
+    assert stages[-2:] == [("quality", 0, 1), ("quality", 1, 1)]  # assessed after the final solve
 
 
 def test_model_file_loads_with_mrcal(mono_result, tmp_path: Path) -> None:

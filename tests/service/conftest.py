@@ -27,9 +27,22 @@ class Server:
     data_dir: Path
     proc: subprocess.Popen
     log: Path
+    token: str | None = None  # an admin API key made with `calsvc keys create` (auth is on)
 
     def client(self, **kw) -> httpx.Client:
+        """A client sending the admin key (pass ``headers=`` to send another or none)."""
+        if self.token and "headers" not in kw:
+            kw["headers"] = {"Authorization": f"Bearer {self.token}"}
         return httpx.Client(base_url=self.url, timeout=60, **kw)
+
+
+def create_key(data_dir: Path, scope: str = "admin", station: str | None = None) -> str:
+    """`calsvc keys create`; returns the token (the last line it prints)."""
+    cmd = [str(CALSVC), "keys", "create", "--data-dir", str(data_dir), "--scope", scope]
+    if station is not None:
+        cmd += ["--station", station]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=60, cwd=data_dir.parent)
+    return out.stdout.strip().splitlines()[-1]
 
 
 def free_port() -> int:
@@ -41,6 +54,8 @@ def free_port() -> int:
 def start_server(data_dir: Path, workers: int = 2, env_extra: dict[str, str] | None = None,
                  timeout: float = 60) -> Server:
     port = free_port()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    token = create_key(data_dir)
     log = data_dir.parent / f"server-{port}.log"
     env = {**os.environ, "CALSVC_MAX_UPLOAD_BYTES": str(MAX_UPLOAD), "CALSVC_LEASE_SECONDS": "5",
            "CALSVC_MAX_FILE_BYTES": str(MAX_FILE), "CALSVC_MAX_FILES": str(MAX_FILES),
@@ -57,7 +72,7 @@ def start_server(data_dir: Path, workers: int = 2, env_extra: dict[str, str] | N
             raise RuntimeError(f"calsvc serve exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
         try:
             if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
-                return Server(url, data_dir, proc, log)
+                return Server(url, data_dir, proc, log, token)
         except httpx.HTTPError:
             pass
         time.sleep(0.2)

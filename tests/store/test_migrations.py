@@ -17,7 +17,8 @@ DECLARED = {
     "jobs": ["id", "status", "mode", "input_kind", "config", "station", "idempotency_scope",
              "idempotency_key", "request_sha256", "attempts", "max_attempts", "worker_id",
              "lease_expires_at", "progress_stage", "progress_done", "progress_total", "error_code",
-             "error_message", "error_detail", "created_at", "updated_at", "started_at", "finished_at"],
+             "error_message", "error_detail", "created_at", "updated_at", "started_at", "finished_at",
+             "kind", "parent_id"],
     "job_cameras": ["job_id", "camera", "serial"],
     "job_inputs": ["job_id", "camera", "idx", "kind", "name", "sha256", "size_bytes", "width", "height"],
     "job_progress": ["id", "job_id", "attempt", "stage", "done", "total", "at"],
@@ -26,9 +27,14 @@ DECLARED = {
     "result_models": ["job_id", "camera", "sha256"],
     "report_sections": ["id", "job_id", "name", "position", "html", "created_at"],
     "workers": ["id", "pid", "host", "started_at", "heartbeat_at", "current_job", "stopped_at"],
+    "api_keys": ["id", "token_sha256", "station", "scopes", "label", "created_at", "revoked_at"],
+    "derived_jobs": ["job_id", "parent_id", "options", "correspondences", "input_source"],
+    "stereo_error_models": ["job_id", "calibration_id", "document", "created_at"],
+    "calibration_versions": ["job_id", "root_id", "parent_id", "version", "reason", "created_at"],
 }
 DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
-                    "job_cameras_serial", "job_inputs_sha", "job_progress_job"}
+                    "job_cameras_serial", "job_inputs_sha", "job_progress_job", "api_keys_station",
+                    "jobs_parent", "stereo_error_models_calibration"}
 
 
 @pytest.fixture
