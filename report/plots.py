@@ -58,7 +58,8 @@ def figure_to_data_uri(fig: Figure, dpi: int = 110) -> str:
     """Render a figure to a PNG data URI (str, ``data:image/png;base64,...``)."""
     buf = io.BytesIO()
     with plt.rc_context(_RC):
-        fig.savefig(buf, format="png", dpi=dpi)
+        # zlib level 1: ~40 % faster encoding for ~10 % larger PNGs
+        fig.savefig(buf, format="png", dpi=dpi, pil_kwargs={"compress_level": 1})
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
@@ -80,6 +81,9 @@ def _imager_axes(ax: Any, imagersize: tuple[int, int]) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (px)")
     ax.set_ylabel("y (px)")
+    # few ticks: creating tick artists is most of a small figure's cost
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(5))
+    ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
     ax.add_patch(matplotlib.patches.Rectangle((0, 0), w, h, fill=False, ec=MUTED, lw=0.8))
 
 
@@ -185,6 +189,9 @@ def heat_map(
     vmax: float | None = None,
     points: np.ndarray | None = None,
     log: bool = False,
+    mark: tuple[float, float, str] | None = None,
+    width_in: float = 5.6,
+    dpi: int = 110,
 ) -> str:
     """Filled-contour map of a scalar over the imager, with labelled iso-curves.
 
@@ -193,9 +200,12 @@ def heat_map(
     points: optional (N, 2) px observed corners drawn on top (coverage).
     log: geometric colour levels (for quantities spanning decades, such as
     the projection uncertainty from the well-covered centre to the corners).
+    mark: optional (x px, y px, label): a point marked with a star and its
+    label (e.g. the MPE at the prediction surface's maximum).
+    width_in, dpi: figure size (inches) and resolution of the PNG.
     """
     w, h = imagersize
-    fig, ax = _figure(5.6, 4.3 * h / w + 0.8, (0.7, 0.7, 0.5, 0.3))
+    fig, ax = _figure(width_in, (width_in - 1.3) * h / w + 0.8, (0.7, 0.7, 0.5, 0.3))
     _imager_axes(ax, imagersize)
     v = np.asarray(values, dtype=float)
     finite = v[np.isfinite(v)]
@@ -216,9 +226,92 @@ def heat_map(
     ax.clabel(iso, fmt="%.2g", fontsize=7)
     if points is not None and len(points):
         ax.scatter(points[:, 0], points[:, 1], s=1.5, color="#ff7043", lw=0, alpha=0.6)
+    if mark is not None:
+        mx, my, label = mark
+        ax.plot([mx], [my], marker="*", ms=13, color=BAD, mec="white", mew=0.8, clip_on=False, zorder=5)
+        if label:
+            ax.annotate(label, (mx, my), xytext=(0.5 * w, 0.5 * h), textcoords="data", ha="center", va="center",
+                        fontsize=8, fontweight="bold", color=INK, zorder=6,
+                        bbox=dict(boxstyle="round,pad=0.25", fc="white", ec=BAD, lw=0.8, alpha=0.9),
+                        arrowprops=dict(arrowstyle="->", color=BAD, lw=1))
     fig.colorbar(cs, ax=ax, label=colorbar_label, shrink=0.9, format="%.2g", ticks=levels[::2], fraction=0.05, pad=0.03)
     ax.set_title(title)
-    return figure_to_data_uri(fig)
+    return figure_to_data_uri(fig, dpi)
+
+
+def coverage_map(counts: np.ndarray, hull_px: np.ndarray | None, imagersize: tuple[int, int],
+                 fraction: float | None, width_in: float = 4.4, dpi: int = 90) -> str:
+    """Observed corners per cell of a grid over the imager (darker: more),
+    cells without any corner hatched red, the convex hull of all corners
+    outlined.
+
+    counts: (ny, nx) corners per cell, row 0 = top of the image.
+    hull_px: (K, 2) hull vertices, px (None / fewer than 3: not drawn).
+    fraction: covered cells / all cells (0..1), shown in the title.
+    """
+    w, h = imagersize
+    c = np.asarray(counts, dtype=float)
+    fig, ax = _figure(width_in, (width_in - 1.3) * h / w + 0.8, (0.7, 0.7, 0.5, 0.3))
+    _imager_axes(ax, imagersize)
+    vmax = max(float(np.percentile(c[c > 0], 95)) if (c > 0).any() else 1.0, 1.0)
+    im = ax.imshow(np.where(c > 0, c, np.nan), extent=(0, w, h, 0), cmap="Blues", vmin=0, vmax=vmax,
+                   interpolation="nearest", aspect="equal")
+    ny, nx = c.shape
+    for iy, ix in zip(*np.nonzero(c == 0)):
+        ax.add_patch(matplotlib.patches.Rectangle((ix * w / nx, iy * h / ny), w / nx, h / ny, fc=BAD,
+                                                  alpha=0.18, ec=BAD, lw=0.3, hatch="//"))
+    if hull_px is not None and len(hull_px) >= 3:
+        hp = np.asarray(hull_px, dtype=float)
+        ax.plot(np.r_[hp[:, 0], hp[:1, 0]], np.r_[hp[:, 1], hp[:1, 1]], color="#ff7043", lw=1.5,
+                label="outline of all corners")
+        ax.legend(frameon=True, loc="lower right", fontsize=7, framealpha=0.85)
+    fig.colorbar(im, ax=ax, label="corners per cell", shrink=0.9, fraction=0.05, pad=0.03,
+                 ticks=matplotlib.ticker.MaxNLocator(4))
+    frac = "" if fraction is None else f": {100 * fraction:.0f} % of cells"
+    ax.set_title(f"Coverage{frac}")
+    return figure_to_data_uri(fig, dpi)
+
+
+def next_view_map(imagersize: tuple[int, int], best_cell: tuple[int, int] | None,
+                  cell_mpe: dict[tuple[int, int], float], board_quad_px: np.ndarray | None,
+                  current_mpe: float | None, width_in: float = 4.0, dpi: int = 90) -> str:
+    """The imager split into 3 x 3 regions, the recommended one highlighted,
+    each region labelled with the best predicted MPE (px) of a view there,
+    and the recommended board drawn where it would appear in the image.
+
+    best_cell: (ix, iy) of the recommended region (0..2, iy = 0 the top row).
+    cell_mpe: (ix, iy) -> predicted MPE (px) of the best view in that region.
+    board_quad_px: (4, 2) the board's outer corners in the image, px, in order
+    around the board (None: not drawn). current_mpe: MPE now (px), in the title.
+    """
+    w, h = imagersize
+    fig, ax = _figure(width_in, (width_in - 0.4) * h / w + 0.5, (0.2, 0.2, 0.2, 0.3))
+    ax.set_xlim(-0.01 * w, 1.01 * w)
+    ax.set_ylim(1.01 * h, -0.01 * h)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    imager = matplotlib.patches.Rectangle((0, 0), w, h, fill=True, fc="#f5f7fa", ec=INK, lw=1.5)
+    ax.add_patch(imager)
+    for k in (1, 2):
+        ax.plot([k * w / 3] * 2, [0, h], color=MUTED, lw=0.6, ls=":")
+        ax.plot([0, w], [k * h / 3] * 2, color=MUTED, lw=0.6, ls=":")
+    if best_cell is not None:
+        ix, iy = best_cell
+        ax.add_patch(matplotlib.patches.Rectangle((ix * w / 3, iy * h / 3), w / 3, h / 3, fc=GOOD, alpha=0.25,
+                                                  ec=GOOD, lw=2))
+    if board_quad_px is not None and len(board_quad_px) == 4 and np.all(np.isfinite(board_quad_px)):
+        bq = np.asarray(board_quad_px, dtype=float)
+        for poly in ax.fill(bq[:, 0], bq[:, 1], fc="none", ec=ACCENT, lw=1.8, hatch="...", alpha=0.8):
+            poly.set_clip_path(imager)  # the part of the board outside the image is not seen
+        ax.plot(bq[:1, 0], bq[:1, 1], "o", color="#ff8c00", ms=4)
+    for (ix, iy), m in cell_mpe.items():
+        best = best_cell is not None and (ix, iy) == tuple(best_cell)
+        ax.text((ix + 0.5) * w / 3, (iy + 0.5) * h / 3, f"{m:.3g} px", ha="center", va="center",
+                fontsize=11 if best else 9, color=GOOD if best else INK, fontweight="bold" if best else "normal",
+                bbox=dict(boxstyle="round,pad=0.2", fc="white", ec=GOOD if best else "none", alpha=0.9))
+    now = "" if current_mpe is None else f" (now {current_mpe:.3g} px)"
+    ax.set_title(f"Next view: MPE after it{now}")
+    return figure_to_data_uri(fig, dpi)
 
 
 def corner_coverage(points_per_view: Sequence[np.ndarray], imagersize: tuple[int, int]) -> str:

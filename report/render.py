@@ -3,9 +3,14 @@
 ``render_report(result, images)`` turns a :class:`calib.pipeline.PipelineResult`
 into one HTML page with every picture embedded as a data URI (no external
 assets, no scripts: stations are often offline). Sections, in order:
-summary (verdict first), per camera (figures, maps, per-image table), subset
-search and stereo (when the document holds them), then any extra sections
-(``render_section``) passed by the caller.
+summary (verdict first; then a warning card listing the views the subset
+diagnosis flagged as not belonging with the others, and the views the search
+left out, with thumbnails (issue 7); per camera the key figures, the gates
+and a "Trust" block (issue 5: prediction surface with the MPE, projection
+uncertainty at the working distance and at infinity, coverage map, next-view
+guidance)), stereo and subset search (when the document holds them), per
+camera (figures, maps, per-image table with dropped views marked), then any
+extra sections (``render_section``) passed by the caller.
 
 Every optional part of the document is read defensively: a key another
 feature has not written yet simply leaves its section out.
@@ -89,6 +94,7 @@ def render_report(
                         images, config, camera_extras(result.extras, i, len(result.cameras)))
         for i, sol in enumerate(result.cameras)
     ]
+    flagged = _flagged_views(doc.get("subset"), cameras)
     verdicts = [c["verdict"] for c in cameras if c["verdict"] is not None]
     if not verdicts:
         overall = {"state": "none", "label": "no gates configured"}
@@ -99,6 +105,7 @@ def render_report(
     ctx = {
         "title": title or "Calibration report",
         "overall": overall,
+        "flagged": flagged,
         "cameras": cameras,
         "config": _flat_config(config),
         "versions": doc.get("versions") or {},
@@ -198,6 +205,8 @@ def _camera_context(icam: int, cdoc: Mapping[str, Any], sol: CameraSolution,
             "n_corners": int(np.isfinite(o.corners[:, 0]).sum()) if o.corners is not None else 0,
             "rms": per_image_rms.get(o.name) if o.name in used else None,
             "outliers": int(np.sum(m)) if m is not None else None,
+            "dropped": None,  # set by _flagged_views: why the subset search left it out
+            "flagged": False,
             "thumb": thumbnail(images.get((icam, o.name)), o.imagersize or imagersize,
                                o.corners, r, m, thumb_scale),
         })
@@ -220,7 +229,13 @@ def _camera_context(icam: int, cdoc: Mapping[str, Any], sol: CameraSolution,
             um = maps.projection_uncertainty_map(sol.model, wd)
         except Exception as e:  # a degenerate solve must not take the report down
             um, umap_note = None, f"Projection uncertainty could not be computed: {e}"
-    if um is not None:
+    trust = _trust_context(qd, cx, imagersize, P, lensmodel, intr, config.get("board"))
+    in_trust = trust is not None and any(f["alt"].startswith("projection uncertainty") for f in trust["figures"])
+    if um is not None and in_trust:
+        umap_stats = um.stats()
+        umap_note = ("The projection-uncertainty maps (at the working distance and at infinity) are in the "
+                     "summary's Trust block.")
+    elif um is not None:
         where = f"at {wd:g} m" if wd else "at infinity"
         umap_stats = um.stats()
         umap_fig = plots.heat_map(um.grid_x, um.grid_y, um.values, imagersize,
@@ -284,6 +299,7 @@ def _camera_context(icam: int, cdoc: Mapping[str, Any], sol: CameraSolution,
         "residual_scale": scale,
         "thumb_scale": thumb_scale,
         "uncertainty": {"src": umap_fig, "stats": umap_stats, "note": umap_note},
+        "trust": trust,
         "departure": {"src": dep_fig, "stats": dep_stats},
         "rows": rows,
     }
@@ -410,3 +426,260 @@ def _image_uri(img: Any) -> str | None:
         ok, enc = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 85])
         return "data:image/jpeg;base64," + base64.b64encode(enc.tobytes()).decode("ascii") if ok else None
     return None
+
+
+def _grid_map(values: Any, grid: Any) -> maps.ImagerMap | None:
+    """An ImagerMap from calib.quality's (Ny, Nx) values at (Ny, Nx, 2) pixel
+    positions (a regular grid); None when either is missing or misshapen."""
+    if not (isinstance(values, np.ndarray) and isinstance(grid, np.ndarray)):
+        return None
+    if values.ndim != 2 or grid.shape != (*values.shape, 2) or not np.isfinite(values).any():
+        return None
+    return maps.ImagerMap(grid[0, :, 0].astype(float), grid[:, 0, 1].astype(float), values.astype(float))
+
+
+def _num(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) \
+        and np.isfinite(v) else None
+
+
+# the small trust figures: ~0.06 s each at this size and resolution
+_TRUST_W_IN = 4.2
+_TRUST_DPI = 90
+
+
+def _trust_context(q: Mapping[str, Any], cx: Mapping[str, Any], imagersize: tuple[int, int],
+                   corners: np.ndarray, lensmodel: str, intrinsics: np.ndarray,
+                   board: str | None) -> dict[str, Any] | None:
+    """The summary's per-camera "Trust" block (issue 5) from the quality
+    document ``q`` and calib.quality's grids in ``cx``: prediction surface
+    with the MPE, uncertainty at the working distance and at infinity,
+    coverage map, next-view guidance. Each figure is left out, with a
+    sentence saying why, when its data is missing (OpenCV backend: no
+    covariance). None when there is no quality assessment at all.
+
+    corners: (M, 2) px observed corners (drawn on the uncertainty maps when
+    calib.quality did not keep its own list).
+    """
+    if not q:
+        return None
+    figures: list[dict[str, Any]] = []
+    missing: list[str] = []
+    alpha = _num(q.get("alpha")) or 0.05
+    conf = f"{100 * (1 - alpha):g} %"
+    mpe = _num(q.get("mpe_px"))
+    pts = cx.get("corners_px") if isinstance(cx.get("corners_px"), np.ndarray) else corners
+    no_cov = next((n.split(":", 1)[-1].strip() for n in (q.get("notes") or [])
+                   if isinstance(n, str) and n.startswith("uncertainty unavailable")),
+                  "the job kept no grids for the report" if q.get("uncertainty_available")
+                  else "the solve kept no covariance")
+    missing_what: dict[str, list[str]] = {}  # reason -> what is missing for it
+
+    surf = _grid_map(cx.get("prediction_surface"), cx.get("prediction_grid_px"))
+    if surf is not None:
+        iy, ix = np.unravel_index(int(np.nanargmax(surf.values)), surf.values.shape)
+        top = float(surf.values[iy, ix])
+        label = f"MPE {mpe if mpe is not None else top:.3g} px"
+        figures.append({
+            "src": plots.heat_map(surf.grid_x, surf.grid_y, surf.values, imagersize,
+                                  f"Prediction band, {conf}", "px (log scale)",
+                                  vmax=top, log=True, mark=(float(surf.grid_x[ix]), float(surf.grid_y[iy]), label),
+                                  width_in=_TRUST_W_IN, dpi=_TRUST_DPI),
+            "alt": "prediction surface",
+            "caption": f"How far (px) a new measurement of a point may land from where this calibration "
+                       f"predicts it, with {conf} confidence; the largest value (star) is the maximum "
+                       f"prediction error, MPE = {label[4:]}: the calibration's worst case anywhere in the image.",
+        })
+    else:
+        missing_what.setdefault(no_cov, []).append("prediction surface and MPE")
+
+    unc = q.get("uncertainty_px") if isinstance(q.get("uncertainty_px"), Mapping) else {}
+    wd = _num(q.get("working_distance_m"))
+    grids = [("working_distance", "uncertainty_working_distance",
+              f"at {wd:.3g} m" if wd else "at the working distance"),
+             ("infinity", "uncertainty_infinity", "at infinity")]
+    umaps = [(key, where, _grid_map(cx.get(name), cx.get("uncertainty_grid_px"))) for key, name, where in grids]
+    vmax = max((float(np.nanmax(m.values)) for _, _, m in umaps if m is not None), default=None)
+    for key, where, m in umaps:
+        if m is None:
+            continue
+        st = unc.get(key) if isinstance(unc.get(key), Mapping) else m.stats()
+        stats = ", ".join(f"{k} {_fmt(st.get(k), 3)} px" for k in ("max", "p95", "median") if k in st)
+        far = ("objects at the distance the boards were held" if key == "working_distance"
+               else "far-away objects (direction only)")
+        figures.append({
+            "src": plots.heat_map(m.grid_x, m.grid_y, m.values, imagersize, f"Uncertainty {where}",
+                                  "px (log scale)", vmax=vmax, points=pts, log=True,
+                                  width_in=_TRUST_W_IN, dpi=_TRUST_DPI),
+            "alt": f"projection uncertainty {key.replace('_', ' ')}",
+            "caption": f"How much the fitted lens model itself may be off (worst-direction standard deviation, "
+                       f"px; sigma {_fmt(q.get('sigma_px'), 3)} px, {q.get('sigma_source', '?')}) for {far}; "
+                       f"it is small where the board was seen (orange dots) and grows where it was not. "
+                       f"{stats.replace('p95', '95th pct').capitalize()}.",
+        })
+    if all(m is None for _, _, m in umaps):
+        missing_what.setdefault(no_cov, []).append("projection-uncertainty maps")
+
+    counts = cx.get("coverage_counts")
+    frac = _num(q.get("coverage"))
+    if isinstance(counts, np.ndarray) and counts.ndim == 2 and counts.size:
+        hull = cx.get("coverage_hull_px") if isinstance(cx.get("coverage_hull_px"), np.ndarray) else None
+        hull_frac = _num(q.get("coverage_hull"))
+        figures.append({
+            "src": plots.coverage_map(counts, hull, imagersize, frac, _TRUST_W_IN, _TRUST_DPI),
+            "alt": "coverage map",
+            "caption": f"Where in the image board corners were seen ({counts.shape[1]} x {counts.shape[0]} cells, "
+                       f"darker = more corners; hatched red cells saw none)"
+                       + (f": {100 * frac:.0f} % of the cells are covered" if frac is not None else "")
+                       + (f", and the orange outline of all corners spans {100 * hull_frac:.0f} % of the image"
+                          if hull_frac is not None else "")
+                       + ". Put the board into the red areas in the next views.",
+        })
+    else:
+        missing_what.setdefault("the assessment kept no per-cell corner counts", []).append("coverage map")
+
+    nv = q.get("next_view") if isinstance(q.get("next_view"), Mapping) else {}
+    guidance = None
+    if nv.get("available"):
+        quad = _board_quad(nv.get("rt_cam_board"), board, lensmodel, intrinsics)
+        guidance = _next_view_text(nv, mpe, quad)
+        cands = [c for c in (cx.get("next_view_candidates") or []) if isinstance(c, Mapping)]
+        cell_mpe: dict[tuple[int, int], float] = {}
+        for c in cands:
+            cell, m = c.get("cell"), _num(c.get("predicted_mpe_px"))
+            if isinstance(cell, (list, tuple)) and len(cell) == 2 and m is not None:
+                key = (int(cell[0]), int(cell[1]))
+                cell_mpe[key] = min(m, cell_mpe.get(key, np.inf))
+        cell = nv.get("cell")
+        best_cell = (int(cell[0]), int(cell[1])) if isinstance(cell, (list, tuple)) and len(cell) == 2 else None
+        if best_cell is not None and _num(nv.get("predicted_mpe_px")) is not None:
+            cell_mpe.setdefault(best_cell, float(nv["predicted_mpe_px"]))
+        figures.append({
+            "src": plots.next_view_map(imagersize, best_cell, cell_mpe, quad,
+                                       _num(nv.get("current_mpe_px")), _TRUST_W_IN - 0.4, _TRUST_DPI),
+            "alt": "next view guidance",
+            "caption": "Where to hold the board next: the green region is where one more view would lower the "
+                       "worst-case error (MPE) most; the blue outline is where the board would appear (orange dot: "
+                       "its first corner), and each region shows the MPE expected after one view there"
+                       + (f" (now {_fmt(nv.get('current_mpe_px'), 3)} px)." if _num(nv.get("current_mpe_px")) else "."),
+        })
+    else:
+        reason = no_cov if "covariance" in str(nv.get("reason", "covariance")) else str(nv["reason"])
+        missing_what.setdefault(reason, []).append("next-view guidance")
+    for reason, what in missing_what.items():
+        hint = (" Calibrate with the mrcal backend to get them." if "optimization inputs" in reason
+                or "covariance" in reason else "")
+        missing.append(f"No {', '.join(what[:-1]) + ' or ' if len(what) > 1 else ''}{what[-1]}: {reason}.{hint}")
+    return {"figures": figures, "missing": missing, "guidance": guidance, "confidence": conf}
+
+
+def _next_view_text(nv: Mapping[str, Any], mpe: float | None, quad: np.ndarray | None = None) -> str:
+    """'capture the next view with the board in the top-left region, tilted
+    35 deg about x (top edge nearer the camera); predicted MPE 22.7 -> 1.03
+    px' from calib.quality's next_view. quad: (4, 2) px the board's outer
+    corners (top-left, top-right, bottom-right, bottom-left of the board) at
+    the recommended pose: the longer of two opposite edges is the nearer."""
+    tilt = nv.get("tilt_deg") if isinstance(nv.get("tilt_deg"), Mapping) else {}
+    parts = []
+    for axis, (a, b, c, d, near) in (("about_x", (0, 1, 3, 2, ("top", "bottom"))),
+                                     ("about_y", (0, 3, 1, 2, ("left", "right")))):
+        deg = _num(tilt.get(axis))
+        if not deg:
+            continue
+        text = f"{abs(deg):g} deg about {axis[-1]}"
+        if quad is not None:
+            first = float(np.linalg.norm(quad[b] - quad[a]))
+            second = float(np.linalg.norm(quad[d] - quad[c]))
+            text += f" ({near[0] if first > second else near[1]} edge nearer the camera)"
+        parts.append(text)
+    how = f"tilted {' and '.join(parts)}" if parts else "facing the camera (not tilted)"
+    dist = _num(nv.get("distance_m"))
+    text = f"capture the next view with the board in the {nv.get('region', '?')} region, {how}"
+    if dist:
+        text += f", about {dist:.2g} m from the camera"
+    now, then = _num(nv.get("current_mpe_px")), _num(nv.get("predicted_mpe_px"))
+    if then is not None:
+        text += f"; predicted MPE {_fmt(now if now is not None else mpe, 3)} -> {then:.3g} px"
+    return text
+
+
+def _board_quad(rt: Any, board: str | None, lensmodel: str, intrinsics: np.ndarray) -> np.ndarray | None:
+    """(4, 2) px image positions of the board's outer corners at pose rt
+    (rt_cam_board, 6 floats), or None when anything is missing."""
+    if not (isinstance(rt, (list, tuple)) and len(rt) == 6 and board):
+        return None
+    try:
+        import mrcal
+
+        from calib.boards import parse_board
+
+        b = parse_board(board)
+        obj = np.asarray(b.object_points(), dtype=float).reshape(b.rows, b.cols, 3)
+        outer = np.array([obj[0, 0], obj[0, -1], obj[-1, -1], obj[-1, 0]])
+        p = mrcal.transform_point_rt(np.asarray(rt, dtype=float), outer)
+        q = mrcal.project(p, lensmodel, np.asarray(intrinsics, dtype=float))
+    except Exception:  # noqa: BLE001 - a picture aid only; the text says it all
+        return None
+    return q if np.all(np.isfinite(q)) else None
+
+
+def _flagged_views(sub: Any, cameras: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The summary's warning card (issue 7): views the subset diagnosis
+    flagged as not belonging with the others (first) and views the search
+    left out, each with its reason, errors and thumbnail(s); None when the
+    subset search dropped and flagged nothing. Also marks those views in
+    each camera's per-image rows (row["dropped"], row["flagged"]).
+
+    Stereo: a dropped pair lists both cameras' image names in "images".
+    """
+    if not isinstance(sub, Mapping):
+        return None
+    diag = {d.get("image"): d for d in (sub.get("diagnosis") or []) if isinstance(d, Mapping)}
+    entries: list[dict[str, Any]] = []
+    seen: set[str] = set()
+    for d in (sub.get("dropped") or []):
+        if isinstance(d, Mapping) and d.get("image") is not None:
+            entries.append({**d, "dropped": True})
+            seen.add(d["image"])
+    # flagged but kept (e.g. too few views left to drop it): still shown
+    entries += [{"image": n, "reason": d.get("reason"), "flagged": True, "dropped": False}
+                for n, d in diag.items() if d.get("flagged") and n not in seen]
+    if not entries:
+        return None
+    rows_by_cam = [{r["name"]: r for r in cam["rows"]} for cam in cameras]
+    views = []
+    for e in entries:
+        dg = diag.get(e["image"], {})
+        is_flagged = bool(e.get("flagged", dg.get("flagged", False)))
+        names = e.get("images") if isinstance(e.get("images"), (list, tuple)) else [e["image"]]
+        thumbs = []
+        for icam, name in enumerate(names[:len(rows_by_cam)]):
+            row = rows_by_cam[icam].get(name)
+            if row is None:
+                continue
+            row["dropped"] = e.get("reason") or ("flagged by the diagnosis" if is_flagged else "dropped")
+            row["flagged"] = is_flagged
+            if not e.get("dropped", True):
+                row["dropped"] = "flagged, kept: " + row["dropped"]
+            thumbs.append({"camera": icam, "name": name, "src": row["thumb"]})
+        err, loo = _num(dg.get("error_px", e.get("own_error_px"))), _num(dg.get("loo_error_px"))
+        if e.get("dropped", True) or (loo is not None and err is not None and abs(loo - err) <= 1e-9):
+            # calibrated without it already: one error says it all
+            err_rows = [("its error under the calibration (made without it)", loo if loo is not None else err)]
+        else:
+            err_rows = [("error under the final calibration", err), ("error when calibrated without it", loo)]
+        figures = [(label, v) for label, v in (
+            *err_rows,
+            ("robust z-score vs the other views", _num(dg.get("z"))),
+            ("change of the objective e if added back", _num(e.get("effect_on_e_px"))))]
+        views.append({"image": e["image"], "names": list(names), "flagged": is_flagged,
+                      "kept": not e.get("dropped", True), "reason": e.get("reason") or dg.get("reason") or "",
+                      "figures": [(lab, v) for lab, v in figures if v is not None], "thumbs": thumbs})
+    views.sort(key=lambda v: not v["flagged"])  # flagged first (stable: the document's order otherwise)
+    errs = [_num(d.get("error_px")) for n, d in diag.items() if not d.get("flagged") and d.get("in_subset")]
+    errs = [x for x in errs if x is not None]
+    typical = float(np.median(errs)) if errs else None
+    for v in views:
+        top = v["figures"][0][1] if v["figures"] and "error" in v["figures"][0][0] else None
+        v["times_typical"] = top / typical if typical and top is not None else None
+    return {"views": views, "n_flagged": sum(v["flagged"] for v in views), "typical_error": typical}

@@ -39,3 +39,33 @@ def mono_report_html(mono_result) -> str:
     from report.render import render_report
 
     return render_report(*mono_result)
+
+
+ZOOMED = ("left01.jpg", "left04.jpg")
+
+
+@pytest.fixture(scope="session")
+def foreign_result(left_views: list[Path]):
+    """Issue 7's case through the real pipeline, OpenCV backend: the 13 left
+    views with left01 and left04 replaced by copies zoomed 1.3x about
+    (224, 192) px (what another camera's focal length and principal point
+    look like), saved as zoom01.png / zoom04.png. Returns (PipelineResult,
+    images dict keyed (0, name), the zoomed names)."""
+    import cv2
+
+    from calib.config import CalibrationConfig
+    from calib.pipeline import run_pipeline
+    from calib.subset.inject import zoomed
+    from calib.types import ImageInput
+
+    inputs, foreign = [], []
+    for f in left_views:
+        if f.name in ZOOMED:
+            z = zoomed(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE), 1.3, (224.0, 192.0))
+            name = f.name.replace("left", "zoom").replace(".jpg", ".png")
+            inputs.append(ImageInput(name, cv2.imencode(".png", z)[1].tobytes()))
+            foreign.append(name)
+        else:
+            inputs.append(ImageInput(f.name, f.read_bytes()))
+    result = run_pipeline(CalibrationConfig(board=BOARD, backend="opencv"), [inputs])
+    return result, {(0, i.name): i.data for i in inputs}, foreign

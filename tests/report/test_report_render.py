@@ -81,7 +81,10 @@ def test_summary_first_with_the_documents_numbers(mono_result, mono_report_html)
     sections = [i for i in page.ids if i in ("summary", "camera-0", "images-0")]
     assert sections == ["summary", "camera-0", "images-0"]
     summary = html[html.index('id="summary"'):html.index('id="camera-0"')]
-    assert "no gates configured" in summary  # the pipeline configured no gates
+    verdict = cam["quality"]["verdict"]  # default gates apply when none are configured
+    assert ("PASS" if verdict["pass"] else "FAIL") in summary
+    for g in verdict["gates"]:
+        assert g["name"] in summary
     assert cam["lensmodel"] in summary
     fx, fy, cx, cy = cam["intrinsics"][:4]
     assert f"{fx:.3f}, {fy:.3f} px" in summary and f"{cx:.3f}, {cy:.3f} px" in summary
@@ -89,9 +92,10 @@ def test_summary_first_with_the_documents_numbers(mono_result, mono_report_html)
     assert f"{len(cam['images_used'])} / 13" in summary
     for k, v in result.document["versions"].items():
         assert f"<code>{v}</code>" in summary, k
-    # the mrcal model has optimization inputs: mrcal's uncertainty map is drawn
-    assert "Projection uncertainty at infinity: worst-direction" in html and "mrcal.projection_uncertainty" in html
-    assert 'alt="projection uncertainty map"' in html
+    # the mrcal model has optimization inputs: both uncertainty maps are drawn, in the summary's Trust block
+    assert "worst-direction standard deviation" in summary
+    assert 'alt="projection uncertainty working distance"' in summary
+    assert 'alt="projection uncertainty infinity"' in summary
 
 
 def test_per_image_table_lists_rms_and_reasons(mono_result, mono_report_html):
@@ -219,5 +223,9 @@ def test_quality_figures_from_calib_quality(mono_result):
     summary = html[html.index('id="summary"'):html.index('id="camera-0"')]
     assert quality["verdict"]["pass"] is True and '<span class="verdict pass">PASS</span>' in html
     assert f"{quality['mpe_px']:.3g} px" in summary and "max prediction error (MPE)" in summary
-    wd = quality["working_distance_m"]
-    assert f"Projection uncertainty at {wd:g} m" in html and "calib.quality&#39;s grid" in html
+    # the maps come from calib.quality's grids: their captions carry the document's statistics
+    trust = summary[summary.index('id="trust-0"'):]
+    for key in ("working_distance", "infinity"):
+        st = quality["uncertainty_px"][key]
+        assert f"Max {st['max']:.3g} px, 95th pct {st['p95']:.3g} px, median {st['median']:.3g} px" in trust, key
+    assert f"sigma {quality['sigma_px']:.3g} px, {quality['sigma_source']}" in trust
