@@ -41,6 +41,7 @@ def job_view(conn: sqlite3.Connection, job: Job) -> dict[str, Any]:
             counts[inp.camera] = counts.get(inp.camera, 0) + 1
     return {
         "id": job.id, "status": job.status, "mode": job.mode, "input": job.input_kind,
+        "kind": job.kind, "parent_id": job.parent_id,
         "station": job.station, "camera_serials": job.camera_serials,
         "attempts": job.attempts, "max_attempts": job.max_attempts, "progress": progress_of(job),
         "created_at": iso(job.created_at), "updated_at": iso(job.updated_at),

@@ -83,6 +83,8 @@ class Job:
     started_at: float | None
     finished_at: float | None
     camera_serials: list[str]
+    kind: str = "calibration"  # 'calibration' | 'stereo_error_model' | 'selfcal' (migration 0003)
+    parent_id: str | None = None  # the calibration a derived job or a re-run came from
 
     @property
     def terminal(self) -> bool:
@@ -323,4 +325,6 @@ def _job(conn: sqlite3.Connection, row: sqlite3.Row) -> Job:
         error_code=row["error_code"], error_message=row["error_message"],
         error_detail=None if detail is None else json.loads(detail),
         created_at=row["created_at"], updated_at=row["updated_at"], started_at=row["started_at"],
-        finished_at=row["finished_at"], camera_serials=serials)
+        finished_at=row["finished_at"], camera_serials=serials,
+        kind=row["kind"] if "kind" in row.keys() else "calibration",
+        parent_id=row["parent_id"] if "parent_id" in row.keys() else None)

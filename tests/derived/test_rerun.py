@@ -88,6 +88,8 @@ def test_rerun_other_lens_model_reuses_corners(dserver: Server, parent: dict) ->
             ("calibration", parent["id"])
     finally:
         conn.close()
+    assert (child["kind"], child["parent_id"]) == ("calibration", parent["id"])  # the API shows the lineage
+    assert parent["parent_id"] is None
     # the merged config: only the lens model changed
     assert child["config"] == {**parent["config"], "lensmodel": "LENSMODEL_OPENCV4"}
     rr = child["result"]["rerun"]
