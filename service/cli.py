@@ -16,7 +16,8 @@ from types import ModuleType
 from .settings import Settings
 
 _PLUGGED = {"calibrate": "service.cli_calibrate", "demo": "service.cli_demo",
-            "keys": "service.cli_keys", "backup": "service.cli_backup"}  # backup also adds restore
+            "keys": "service.cli_keys", "backup": "service.cli_backup",  # backup also adds restore
+            "stereo-errors": "service.cli_stereo_errors"}
 
 
 def _data_dir_arg(p: argparse.ArgumentParser) -> None:

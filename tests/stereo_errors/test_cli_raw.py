@@ -53,3 +53,34 @@ def test_cli_reports_unreadable_image(tmp_path, capsys):
     ])
     assert rc == 2
     assert "cannot read image" in capsys.readouterr().err
+
+
+def test_console_script_prints_the_contract(texture_image, tmp_path):
+    """`calsvc stereo-errors ... --json` through the installed console script."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    L = texture_image
+    h, w = L.shape
+    R = np.clip(np.round(warp_remap(L, 6.0, 0.1)), 0, 255).astype(np.uint8)
+    m0, m1 = _models(w, h)
+    m0.write(str(tmp_path / "a.cameramodel"))
+    m1.write(str(tmp_path / "b.cameramodel"))
+    cv2.imwrite(str(tmp_path / "l.png"), L)
+    cv2.imwrite(str(tmp_path / "r.png"), R)
+    calsvc = Path(sys.executable).parent / "calsvc"
+    out = subprocess.run([str(calsvc), "stereo-errors", "--model0", str(tmp_path / "a.cameramodel"),
+                          "--model1", str(tmp_path / "b.cameramodel"), "--pair", str(tmp_path / "l.png"),
+                          str(tmp_path / "r.png"), "--num-disparities", "24", "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    f = doc["misalignment_field"]
+    assert len(f["coefficients"]) == 15 and all(np.isfinite(f["coefficients"]))
+    assert abs(f["rms_px"] - 0.1) < 0.04
+    for k in ("rms_px", "max_abs_px", "residual_rms_px"):
+        assert np.isfinite(f[k])
+    for k in ("foreshortening", "misalignment"):
+        assert set(doc["sensitivity"][k]) >= {"mean", "std"}
+    assert isinstance(doc["bias"], dict) and isinstance(doc["predicted_disparity_error_px"], dict)
