@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .db import write_tx
-from .jobs import _OWNED, Claim, NewInput, new_job_id
-from .results import ResultSet, _put_section
+from .jobs import Claim, NewInput, insert_inputs, new_job_id
+from .results import ResultSet, _put_section, mark_succeeded
 
 KINDS = ("calibration", "stereo_error_model", "selfcal")
 
@@ -70,17 +70,7 @@ def create_derived_job(conn: sqlite3.Connection, job: NewDerivedJob, now: float 
             " updated_at, kind, parent_id) VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station, job.max_attempts,
              now, now, job.kind, job.parent_id))
-        for inp in job.inputs:
-            conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
-                         " ON CONFLICT (sha256) DO NOTHING", (inp.sha256, inp.size_bytes, now))
-            conn.execute(
-                "INSERT INTO job_inputs (job_id, camera, idx, kind, name, sha256, size_bytes, width, height)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (job_id, inp.camera, inp.idx, inp.kind, inp.name, inp.sha256, inp.size_bytes,
-                 inp.width, inp.height))
-        for cam, serial in enumerate(job.camera_serials):
-            conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES (?, ?, ?)",
-                         (job_id, cam, serial))
+        insert_inputs(conn, job_id, job.inputs, job.camera_serials, now)
         conn.execute(
             "INSERT INTO derived_jobs (job_id, parent_id, options, correspondences, input_source)"
             " VALUES (?, ?, ?, ?, ?)",
@@ -138,15 +128,8 @@ def complete_derived_job(conn: sqlite3.Connection, claim: Claim, result: ResultS
     False (nothing written) if ``claim`` no longer owns the job."""
     now = time.time() if now is None else now
     with write_tx(conn):
-        cur = conn.execute(
-            f"UPDATE jobs SET status = 'succeeded', lease_expires_at = NULL, finished_at = ?, updated_at = ?,"
-            f" error_code = NULL, error_message = NULL, error_detail = NULL WHERE {_OWNED}",
-            (now, now, claim.job_id, claim.worker_id, claim.attempt))
-        if cur.rowcount != 1:
+        if not mark_succeeded(conn, claim, result, now):
             return False
-        for sha, size in result.blob_sizes.items():
-            conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
-                         " ON CONFLICT (sha256) DO NOTHING", (sha, size, now))
         version_row = None
         if extra.new_version_of is not None:
             root, version = _root_and_version(conn, extra.new_version_of)

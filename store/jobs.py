@@ -117,18 +117,23 @@ def create_job(conn: sqlite3.Connection, job: NewJob, now: float | None = None) 
             " VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station,
              job.idempotency_scope, job.idempotency_key, job.request_sha256, job.max_attempts, now, now))
-        for inp in job.inputs:
-            conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
-                         " ON CONFLICT (sha256) DO NOTHING", (inp.sha256, inp.size_bytes, now))
-            conn.execute(
-                "INSERT INTO job_inputs (job_id, camera, idx, kind, name, sha256, size_bytes, width, height)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (job_id, inp.camera, inp.idx, inp.kind, inp.name, inp.sha256, inp.size_bytes,
-                 inp.width, inp.height))
-        for cam, serial in enumerate(job.camera_serials):
-            conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES (?, ?, ?)",
-                         (job_id, cam, serial))
+        insert_inputs(conn, job_id, job.inputs, job.camera_serials, now)
     return job_id, True
+
+
+def insert_inputs(conn: sqlite3.Connection, job_id: str, inputs: list[NewInput], camera_serials: list[str],
+                  now: float) -> None:
+    """Inside the caller's write transaction: a new job's input rows (and
+    their blob rows) and camera serials."""
+    for inp in inputs:
+        conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
+                     " ON CONFLICT (sha256) DO NOTHING", (inp.sha256, inp.size_bytes, now))
+        conn.execute(
+            "INSERT INTO job_inputs (job_id, camera, idx, kind, name, sha256, size_bytes, width, height)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (job_id, inp.camera, inp.idx, inp.kind, inp.name, inp.sha256, inp.size_bytes, inp.width, inp.height))
+    for cam, serial in enumerate(camera_serials):
+        conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES (?, ?, ?)", (job_id, cam, serial))
 
 
 def get_job(conn: sqlite3.Connection, job_id: str) -> Job | None:

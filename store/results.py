@@ -42,21 +42,30 @@ class StoredResult:
     created_at: float
 
 
+def mark_succeeded(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float) -> bool:
+    """Inside the caller's write transaction: mark the job succeeded if
+    ``claim`` still owns it and register the result's blobs. False (nothing
+    written) if the job is no longer ours."""
+    cur = conn.execute(
+        f"UPDATE jobs SET status = 'succeeded', lease_expires_at = NULL, finished_at = ?, updated_at = ?,"
+        f" error_code = NULL, error_message = NULL, error_detail = NULL WHERE {_OWNED}",
+        (now, now, claim.job_id, claim.worker_id, claim.attempt))
+    if cur.rowcount != 1:
+        return False
+    for sha, size in result.blob_sizes.items():
+        conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
+                     " ON CONFLICT (sha256) DO NOTHING", (sha, size, now))
+    return True
+
+
 def complete_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float | None = None) -> bool:
     """In ONE transaction: mark the job succeeded (only if ``claim`` still
     owns it) and replace its result set. Returns False, writing nothing, if
     the job is no longer ours (lease lost, cancelled)."""
     now = time.time() if now is None else now
     with write_tx(conn):
-        cur = conn.execute(
-            f"UPDATE jobs SET status = 'succeeded', lease_expires_at = NULL, finished_at = ?, updated_at = ?,"
-            f" error_code = NULL, error_message = NULL, error_detail = NULL WHERE {_OWNED}",
-            (now, now, claim.job_id, claim.worker_id, claim.attempt))
-        if cur.rowcount != 1:
+        if not mark_succeeded(conn, claim, result, now):
             return False
-        for sha, size in result.blob_sizes.items():
-            conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
-                         " ON CONFLICT (sha256) DO NOTHING", (sha, size, now))
         conn.execute("DELETE FROM results WHERE job_id = ?", (claim.job_id,))  # cascades to result_models
         conn.execute(
             "INSERT INTO results (job_id, attempt, document, report_sha256, report_error, corners_sha256, created_at)"
