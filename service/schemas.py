@@ -32,6 +32,8 @@ class Job(BaseModel):
     status: Status
     mode: Literal["mono", "stereo"]
     input: Literal["images", "corners"]
+    kind: Literal["calibration", "stereo_error_model", "selfcal"] = "calibration"
+    parent_id: str | None = Field(None, description="the calibration a re-run or a derived job came from")
     station: str | None = None
     camera_serials: list[str] = Field(default_factory=list)
     attempts: int
