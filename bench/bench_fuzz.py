@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 CALSVC = REPO / ".venv" / "bin" / "calsvc"
 
-from bench._common import datasets_root  # noqa: E402
+from bench._common import datasets_root, wait_healthy  # noqa: E402
 from tests.hardening.fuzz import fuzz_api  # noqa: E402
 
 
@@ -55,13 +55,8 @@ def main() -> int:
         url = f"http://127.0.0.1:{port}"
         auth = {"Authorization": f"Bearer {token}"}
         try:
-            for _ in range(600):
-                try:
-                    if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.1)
+            if not wait_healthy(url, 60):
+                raise SystemExit("server not healthy")
             imgs = sorted((datasets_root() / "opencv_samples_stereo_9x6").glob("left*.jpg"))[:4]
             r = httpx.post(url + "/api/v1/calibrations", headers=auth, timeout=60,
                            data={"config": json.dumps({"board": "chessboard:9x6:0.025"})},

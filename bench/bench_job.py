@@ -25,7 +25,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from bench._common import REPO, datasets_root  # noqa: E402
+from bench._common import REPO, datasets_root, wait_healthy  # noqa: E402
 
 BIN = REPO / ".venv" / "bin"
 
@@ -111,13 +111,8 @@ def main() -> int:
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         url = f"http://127.0.0.1:{port}"
         try:
-            for _ in range(300):
-                try:
-                    if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.1)
+            if not wait_healthy(url, 30):
+                raise SystemExit("server not healthy")
             client = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=300)
             for label, subset in (("subset search off", {"method": "none"}), ("default (mcm+det r=250)", None)):
                 cfg = {"board": a.board, "lensmodel": "LENSMODEL_OPENCV8"}

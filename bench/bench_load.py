@@ -38,6 +38,7 @@ import httpx
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 CALSVC = REPO / ".venv" / "bin" / "calsvc"
+from bench._common import wait_healthy  # noqa: E402
 BOARD = "chessboard:9x6:0.03"
 LENSMODEL = "LENSMODEL_OPENCV4"
 IMAGER = (800, 600)
@@ -198,14 +199,7 @@ def main() -> int:
                                 cwd=tmp)
         url = f"http://127.0.0.1:{port}"
         try:
-            for _ in range(600):
-                try:
-                    if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.1)
-            else:
+            if not wait_healthy(url, 60):
                 raise SystemExit(f"server not healthy:\n{(tmp / 'serve.log').read_text()[-2000:]}")
             idle_kb = _rss_kb(proc.pid)
             sampler = Sampler(proc.pid)
