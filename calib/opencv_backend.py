@@ -71,27 +71,51 @@ def calibrate_opencv(
     if not np.all(np.isfinite(intrinsics)):
         raise SolveError("cv2.calibrateCamera diverged (non-finite intrinsics)")
 
-    residuals, per_view, outliers, poses = {}, {}, {}, {}
-    for v, rv, tv in zip(views, rvecs, tvecs):
-        q, _ = cv2.projectPoints(obj_all, rv, tv, K, dist)
+    poses = [np.concatenate((np.ravel(rv), np.ravel(tv))).astype(np.float64) for rv, tv in zip(rvecs, tvecs)]
+    projected = [cv2.projectPoints(obj_all, rv, tv, K, dist)[0].reshape(-1, 2) for rv, tv in zip(rvecs, tvecs)]
+    model = mrcal.cameramodel(intrinsics=(lensmodel, intrinsics), imagersize=(w, h), rt_cam_ref=np.zeros(6))
+    return solution_from_projections(
+        views, board, projected, poses, lensmodel, intrinsics, (w, h), model,
+        extra={"opencv_rms_px": float(_rms), "flags": int(flags), "criteria": list(CRITERIA)},
+    )
+
+
+def solution_from_projections(
+    views: list[ViewObservation],
+    board: BoardSpec,
+    projected: list[np.ndarray],
+    poses: list[np.ndarray],
+    lensmodel: str,
+    intrinsics: np.ndarray,
+    imagersize: tuple[int, int],
+    model: mrcal.cameramodel,
+    extra: dict,
+) -> CameraSolution:
+    """The CameraSolution of an OpenCV solve (no outlier rejection).
+
+    projected: per view (N, 2) pixels, the board corners projected with the
+               solved intrinsics and that view's pose; poses: per view (6,)
+               rt_cam_board (rvec, t metres), both in ``views`` order.
+    """
+    residuals, per_view, outliers, rt = {}, {}, {}, {}
+    for v, q, pose in zip(views, projected, poses):
         r = np.full((board.n_corners, 2), np.nan)
-        r[v.seen] = v.corners[v.seen] - q.reshape(-1, 2)[v.seen]
+        r[v.seen] = v.corners[v.seen] - q[v.seen]
         residuals[v.name] = r
         per_view[v.name] = rms(r, v.seen)
         outliers[v.name] = np.zeros(board.n_corners, dtype=bool)
-        poses[v.name] = np.concatenate((np.ravel(rv), np.ravel(tv))).astype(np.float64)
+        rt[v.name] = pose
     all_res = np.concatenate([residuals[v.name][v.seen] for v in views])
-    model = mrcal.cameramodel(intrinsics=(lensmodel, intrinsics), imagersize=(w, h), rt_cam_ref=np.zeros(6))
     return CameraSolution(
         lensmodel=lensmodel,
         intrinsics=intrinsics,
-        imagersize=(w, h),
+        imagersize=imagersize,
         rms_px=float(np.sqrt(np.mean(np.sum(all_res**2, axis=-1)))),
         per_view_rms_px=per_view,
         residuals=residuals,
         outlier_mask=outliers,
-        rt_cam_board=poses,
+        rt_cam_board=rt,
         model=model,
         backend="opencv",
-        extra={"opencv_rms_px": float(_rms), "flags": int(flags), "criteria": list(CRITERIA)},
+        extra=extra,
     )

@@ -33,7 +33,8 @@ from scipy.optimize import least_squares
 
 from .boards import BoardSpec
 from .errors import SolveError, TooFewViewsError
-from .mrcal_backend import MIN_VIEWS, rms
+from .mrcal_backend import MIN_VIEWS
+from .opencv_backend import solution_from_projections
 from .types import CameraSolution, ViewObservation
 
 FISHEYE_LENSMODEL = "OPENCV_FISHEYE"
@@ -141,30 +142,11 @@ def calibrate_fisheye(
     intr = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], *np.ravel(D)[:4]], dtype=np.float64)
     if not np.all(np.isfinite(intr)):
         raise SolveError("cv2.fisheye.calibrate diverged (non-finite intrinsics)")
-    residuals, per_view, outliers, poses = {}, {}, {}, {}
-    max_theta = 0.0
-    for v, rv, tv in zip(views, rvecs, tvecs):
-        rt = np.concatenate((np.ravel(rv), np.ravel(tv))).astype(np.float64)
-        p = mrcal.transform_point_rt(rt, obj_all)
-        max_theta = max(max_theta, float(np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2]).max()))
-        r = np.full((board.n_corners, 2), np.nan)
-        r[v.seen] = v.corners[v.seen] - kb_project(p, intr)[v.seen]
-        residuals[v.name] = r
-        per_view[v.name] = rms(r, v.seen)
-        outliers[v.name] = np.zeros(board.n_corners, dtype=bool)
-        poses[v.name] = rt
-    all_res = np.concatenate([residuals[v.name][v.seen] for v in views])
+    poses = [np.concatenate((np.ravel(rv), np.ravel(tv))).astype(np.float64) for rv, tv in zip(rvecs, tvecs)]
+    points = [mrcal.transform_point_rt(rt, obj_all) for rt in poses]
+    max_theta = max(float(np.arctan2(np.hypot(p[:, 0], p[:, 1]), p[:, 2]).max()) for p in points)
     model, approx = fit_mrcal_approximation(intr, (w, h), max_theta)
-    return CameraSolution(
-        lensmodel=FISHEYE_LENSMODEL,
-        intrinsics=intr,
-        imagersize=(w, h),
-        rms_px=float(np.sqrt(np.mean(np.sum(all_res**2, axis=-1)))),
-        per_view_rms_px=per_view,
-        residuals=residuals,
-        outlier_mask=outliers,
-        rt_cam_board=poses,
-        model=model,
-        backend="opencv",
+    return solution_from_projections(
+        views, board, [kb_project(p, intr) for p in points], poses, FISHEYE_LENSMODEL, intr, (w, h), model,
         extra={"opencv_rms_px": float(_rms), "mrcal_approximation": approx, "K": K.tolist(), "D": np.ravel(D).tolist()},
     )

@@ -19,7 +19,7 @@ from typing import Any
 
 from .db import write_tx
 from .jobs import Claim, NewInput, insert_inputs, new_job_id
-from .results import ResultSet, _put_section, mark_succeeded
+from .results import ResultSet, _put_section, mark_succeeded, replace_result_set
 
 KINDS = ("calibration", "stereo_error_model", "selfcal")
 
@@ -138,17 +138,7 @@ def complete_derived_job(conn: sqlite3.Connection, claim: Claim, result: ResultS
             version_row = (claim.job_id, root, extra.new_version_of, nxt, extra.version_reason, now)
             result.document["calibration_version"] = {"root_id": root, "version": nxt,
                                                       "parent_id": extra.new_version_of}
-        conn.execute("DELETE FROM results WHERE job_id = ?", (claim.job_id,))
-        conn.execute(
-            "INSERT INTO results (job_id, attempt, document, report_sha256, report_error, corners_sha256, created_at)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?)",
-            (claim.job_id, claim.attempt, json.dumps(result.document), result.report_sha256,
-             result.report_error, result.corners_sha256, now))
-        for cam, sha in sorted(result.models.items()):
-            conn.execute("INSERT INTO result_models (job_id, camera, sha256) VALUES (?, ?, ?)",
-                         (claim.job_id, cam, sha))
-        for pos, (name, html) in enumerate(result.sections):
-            _put_section(conn, claim.job_id, name, html, pos, now)
+        replace_result_set(conn, claim, result, now)
         if extra.error_model is not None:
             cal_id, doc = extra.error_model
             conn.execute("INSERT INTO stereo_error_models (job_id, calibration_id, document, created_at)"

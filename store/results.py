@@ -58,6 +58,21 @@ def mark_succeeded(conn: sqlite3.Connection, claim: Claim, result: ResultSet, no
     return True
 
 
+def replace_result_set(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float) -> None:
+    """Inside the caller's write transaction: the job's one result set
+    (document, models, report sections), replacing any earlier one."""
+    conn.execute("DELETE FROM results WHERE job_id = ?", (claim.job_id,))  # cascades to result_models
+    conn.execute(
+        "INSERT INTO results (job_id, attempt, document, report_sha256, report_error, corners_sha256, created_at)"
+        " VALUES (?, ?, ?, ?, ?, ?, ?)",
+        (claim.job_id, claim.attempt, json.dumps(result.document), result.report_sha256,
+         result.report_error, result.corners_sha256, now))
+    for cam, sha in sorted(result.models.items()):
+        conn.execute("INSERT INTO result_models (job_id, camera, sha256) VALUES (?, ?, ?)", (claim.job_id, cam, sha))
+    for pos, (name, html) in enumerate(result.sections):
+        _put_section(conn, claim.job_id, name, html, pos, now)
+
+
 def complete_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float | None = None) -> bool:
     """In ONE transaction: mark the job succeeded (only if ``claim`` still
     owns it) and replace its result set. Returns False, writing nothing, if
@@ -66,17 +81,7 @@ def complete_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now:
     with write_tx(conn):
         if not mark_succeeded(conn, claim, result, now):
             return False
-        conn.execute("DELETE FROM results WHERE job_id = ?", (claim.job_id,))  # cascades to result_models
-        conn.execute(
-            "INSERT INTO results (job_id, attempt, document, report_sha256, report_error, corners_sha256, created_at)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?)",
-            (claim.job_id, claim.attempt, json.dumps(result.document), result.report_sha256,
-             result.report_error, result.corners_sha256, now))
-        for cam, sha in sorted(result.models.items()):
-            conn.execute("INSERT INTO result_models (job_id, camera, sha256) VALUES (?, ?, ?)",
-                         (claim.job_id, cam, sha))
-        for pos, (name, html) in enumerate(result.sections):
-            _put_section(conn, claim.job_id, name, html, pos, now)
+        replace_result_set(conn, claim, result, now)
     return True
 
 
