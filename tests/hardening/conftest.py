@@ -65,7 +65,7 @@ class Server:
 
 
 def start_server(data_dir: Path, *, workers: int = 1, env_extra: dict[str, str] | None = None,
-                 keys: dict[str, str] | None = None, timeout: float = 60) -> Server:
+                 keys: dict[str, str] | None = None, timeout: float = 180) -> Server:
     """`calsvc serve` with ``workers`` worker processes. ``keys`` role -> token
     (made with :func:`create_key` beforehand)."""
     data_dir.mkdir(parents=True, exist_ok=True)

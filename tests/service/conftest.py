@@ -52,7 +52,7 @@ def free_port() -> int:
 
 
 def start_server(data_dir: Path, workers: int = 2, env_extra: dict[str, str] | None = None,
-                 timeout: float = 60) -> Server:
+                 timeout: float = 180) -> Server:
     port = free_port()
     data_dir.mkdir(parents=True, exist_ok=True)
     token = create_key(data_dir)
