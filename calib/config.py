@@ -2,12 +2,17 @@
 the worker (validation lives here so every entry point agrees)."""
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from calib.boards import BoardSpec, parse_board
 from calib.errors import BoardSpecError
+from calib.gate_rules import GATE_RULES
+from calib.roi import Roi, RoiFull, check_roi_fits
+
+# a number given as a JSON number (not a string, not a boolean), finite
+FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 
 DEFAULT_LENSMODEL = "LENSMODEL_OPENCV8"
 # OpenCV's fisheye model (Kannala-Brandt, 4 coefficients): mrcal has no such
@@ -41,10 +46,17 @@ class CalibrationConfig(BaseModel):
     camera_serials: list[str] = Field(default_factory=list, max_length=2)
     # on by default: views that do not belong are found and dropped (issues 4, 7)
     subset: SubsetConfig = Field(default_factory=SubsetConfig)
-    # quality (papers.md part A): pixel-noise prior, working distance, gates
-    sigma_px: float | None = Field(None, gt=0)
-    working_distance_m: float | None = Field(None, gt=0)
-    gates: dict[str, float] = Field(default_factory=dict)
+    # quality (papers.md part A; docs/verdict.md): the station's detector noise
+    # (px, 1 sigma; None = unknown: the chi2 gate is then not applicable), the
+    # working distance (m; None = the median board distance), pass/fail gates
+    # (name -> threshold, calib.quality.gates; empty = the defaults), the region
+    # of interest every max/percentile figure is taken over (calib.quality.roi)
+    # and the level of the prediction band the MPE is the half-width of
+    sigma_px: FiniteFloat | None = Field(None, gt=0)
+    working_distance_m: FiniteFloat | None = Field(None, gt=0)
+    gates: dict[str, FiniteFloat] = Field(default_factory=dict, max_length=64)
+    roi: Roi = Field(default_factory=RoiFull)
+    confidence: FiniteFloat = Field(0.95, gt=0.5, lt=1.0)
     # corners-only input (no images): the imager size (width, height)
     imagersize: tuple[int, int] | None = None
     seed: int = 0
@@ -73,6 +85,20 @@ class CalibrationConfig(BaseModel):
         except RuntimeError:  # mrcal's answer to a name it does not know
             raise ValueError(f"unknown lens model {v!r}") from None
         return v
+
+    @field_validator("gates")
+    @classmethod
+    def _gates_known(cls, v: dict[str, float]) -> dict[str, float]:
+        unknown = sorted(set(v) - set(GATE_RULES))
+        if unknown:
+            raise ValueError(f"unknown quality gate(s) {unknown}; known: {sorted(GATE_RULES)}")
+        return v
+
+    @model_validator(mode="after")
+    def _roi_fits(self) -> CalibrationConfig:
+        if self.imagersize is not None:
+            check_roi_fits(self.roi, self.imagersize)  # ConfigError is a ValueError -> validation error
+        return self
 
     @model_validator(mode="after")
     def _fisheye_needs_opencv(self) -> CalibrationConfig:

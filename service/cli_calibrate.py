@@ -77,6 +77,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="working distance (m) for the uncertainty figures")
     q.add_argument("--gate", action="append", default=[], metavar="NAME=VALUE",
                    help="pass/fail gate, repeatable, e.g. --gate mpe_px=0.5")
+    q.add_argument("--roi", default=None, metavar="SPEC",
+                   help="region of interest the verdict's figures are taken over: full (default), circle:R "
+                        "(R = fraction of the half-diagonal, about the image centre), rect:X,Y,W,H (fractions "
+                        "of the image), polygon:x1,y1,x2,y2,... (px)")
+    q.add_argument("--confidence", type=float, default=None, metavar="P",
+                   help="level of the prediction band the MPE is the half-width of (default 0.95)")
     p.add_argument("--station", default=None, help="station id recorded in the config")
     p.add_argument("--no-reseed", action="store_true",
                    help="keep the first solve even when it fails a plausibility check (no re-seeding)")
@@ -189,6 +195,16 @@ def build_config(args: argparse.Namespace):
         cfg["working_distance_m"] = args.working_distance
     if args.gate:
         cfg["gates"] = parse_gates(args.gate)
+    if args.roi is not None:
+        from calib.errors import ConfigError
+        from calib.roi import parse_roi_spelling
+
+        try:
+            cfg["roi"] = parse_roi_spelling(args.roi)
+        except ConfigError as e:
+            raise UsageError(e.message) from None
+    if args.confidence is not None:
+        cfg["confidence"] = args.confidence
     if args.imagersize:
         cfg["imagersize"] = tuple(args.imagersize)
     if args.station:

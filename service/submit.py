@@ -16,10 +16,11 @@ import PIL.Image
 from pydantic import ValidationError
 
 from calib.config import CalibrationConfig
-from calib.errors import ImageError
+from calib.errors import ConfigError, ImageError
 from calib.io import images as imageio
 from calib.io.corners_vnl import CornersFileError, read_corners_vnl
 from calib.io.images import decode_gray
+from calib.roi import check_roi_fits
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
 from service.upload import Upload, UploadedFile, fsync_file
@@ -105,6 +106,19 @@ def check_images(cams: list[list[UploadedFile]]) -> list[list[tuple[int, int]]]:
     return sizes
 
 
+def check_roi_in_images(config: CalibrationConfig, sizes: list[list[tuple[int, int]]]) -> None:
+    """422 ``invalid_config`` when the ROI (a polygon) reaches outside a
+    camera's images (calib.quality.roi.check_roi_fits); before anything is stored."""
+    for ci, cam_sizes in enumerate(sizes):
+        if not cam_sizes:
+            continue
+        try:
+            check_roi_fits(config.roi, cam_sizes[0])
+        except ConfigError as e:
+            raise ApiError(422, "invalid_config", f"config.roi: {e.message}",
+                           {"camera": ci, **(e.detail if isinstance(e.detail, dict) else {})}) from None
+
+
 def check_corners(f: UploadedFile, config: CalibrationConfig) -> None:
     """Parse an uploaded corners.vnl once; 422 naming the problem if malformed."""
     try:
@@ -153,6 +167,7 @@ def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_at
     kind, cams = camera_file_lists(config, upload)
     if kind == "images":
         sizes = check_images(cams)
+        check_roi_in_images(config, sizes)
     else:
         check_corners(cams[0][0], config)
         sizes = [[(None, None)]]

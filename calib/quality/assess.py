@@ -55,7 +55,9 @@ def assess_camera(solution: CameraSolution, observations: list[ViewObservation],
                   config: CalibrationConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """Quality figures and verdict of one calibrated camera (module docstring)."""
     gates = dict(config.gates) if config.gates else dict(DEFAULT_GATES)
-    alpha = float(gates.get("alpha", 0.05))
+    # the prediction band's level (the MPE is its half-width); the alpha gate's
+    # threshold is the chi2 test's significance level, a separate figure
+    alpha = 1.0 - float(config.confidence)
     notes: list[str] = []
     oi = solution.extra.get("optimization_inputs")  # decoded dict, when the backend keeps one
     if oi is None and solution.model is not None:
@@ -111,7 +113,8 @@ def assess_camera(solution: CameraSolution, observations: list[ViewObservation],
         "beta": student_beta(alpha, fit.nu),
         "uncertainty_available": unc_doc is not None,
         "uncertainty_px": unc_doc,
-        "verdict": apply_solve_checks(evaluate_gates(values, gates), solution.extra.get("solve_checks")),
+        "verdict": apply_solve_checks(evaluate_gates(values, gates, sigma_known=fit.sigma_source == "config"),
+                                      solution.extra.get("solve_checks")),
         "coverage": cov.fraction,
         "coverage_hull": cov.hull_fraction,
         "working_distance_m": float(wd),

@@ -5,7 +5,7 @@ uncertain calibration but a wrong one: the verdict fails with its own reason,
 ``implausible_solution``, next to (not instead of) the quality gates:
 
 - a gate row ``{"name": "solve_checks", "value": number of failed checks,
-  "threshold": 0, "pass"}``;
+  "threshold": 0, "pass", "applicable": true}``;
 - ``verdict["reasons"]``: a list; a failed check adds
   ``{"code": "implausible_solution", "message", "checks": [names]}``.
 """
@@ -28,7 +28,8 @@ def apply_solve_checks(verdict: dict[str, Any], solve_checks: list[dict[str, Any
         return verdict
     failed = failed_checks(solve_checks)
     verdict.setdefault("gates", []).append(
-        {"name": "solve_checks", "value": float(len(failed)), "threshold": 0.0, "pass": not failed}
+        {"name": "solve_checks", "value": float(len(failed)), "threshold": 0.0, "pass": not failed,
+         "applicable": True}
     )
     reasons = verdict.setdefault("reasons", [])
     if failed:

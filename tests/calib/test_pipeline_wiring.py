@@ -32,7 +32,7 @@ def _assert_quality_contract(q: dict) -> None:
         assert 0 < u["median"] <= u["p95"] <= u["max"]
     assert isinstance(q["verdict"]["pass"], bool)
     assert {g["name"] for g in q["verdict"]["gates"]} >= {"mpe_px"}
-    assert q["verdict"]["pass"] == all(g["pass"] for g in q["verdict"]["gates"])
+    assert q["verdict"]["pass"] == all(g["pass"] for g in q["verdict"]["gates"] if g["applicable"])
 
 
 def test_mono_document_has_quality_and_subset(left_obs) -> None:

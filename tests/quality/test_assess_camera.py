@@ -33,7 +33,7 @@ def test_contract_and_values(synth):
     assert doc["uncertainty_px"]["infinity"]["max"] > 0
     assert 0.5 < doc["working_distance_m"] < 2.0  # boards synthesized ~1 m away
     assert {g["name"] for g in doc["verdict"]["gates"]} == {"mpe_px", "alpha", "coverage"}
-    assert doc["verdict"]["pass"] == all(g["pass"] for g in doc["verdict"]["gates"])
+    assert doc["verdict"]["pass"] == all(g["pass"] for g in doc["verdict"]["gates"] if g["applicable"])
     assert extras["uncertainty_working_distance"].shape == (40, 60)
     assert extras["prediction_surface"].shape == (25, 25)
     assert doc["mpe_px"] == pytest.approx(float(extras["prediction_surface"].max()))

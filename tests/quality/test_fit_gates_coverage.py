@@ -54,3 +54,28 @@ def test_coverage_left_half_only():
     assert cov.fraction == pytest.approx(0.5)
     assert cov.counts[:, 5:].sum() == 0
     assert 0.48 < cov.hull_fraction <= 0.5
+
+
+def test_chi2_gate_not_applicable_without_known_sigma():
+    v = {"mpe_px": 0.4, "p_value": 0.5, "reduced_chi2": 1.0}
+    out = evaluate_gates(v, {"mpe_px": 0.5, "alpha": 0.05, "reduced_chi2_max": 2.0}, sigma_known=False)
+    by = {g["name"]: g for g in out["gates"]}
+    for name in ("alpha", "reduced_chi2_max"):
+        assert by[name]["applicable"] is False and by[name]["pass"] is None and "sigma_px" in by[name]["why"]
+    assert by["mpe_px"]["applicable"] is True and by["mpe_px"]["pass"] is True
+    assert out["pass"] is True  # decided by the applicable gates only
+    # with sigma known the same p-value is tested, and a bad one fails the verdict
+    bad = evaluate_gates({**v, "p_value": 0.001}, {"mpe_px": 0.5, "alpha": 0.05}, sigma_known=True)
+    assert bad["pass"] is False and {g["name"]: g["pass"] for g in bad["gates"]}["alpha"] is False
+    # only non-applicable gates: nothing was tested, the verdict does not pass
+    assert evaluate_gates(v, {"alpha": 0.05}, sigma_known=False)["pass"] is False
+
+
+@pytest.mark.parametrize("value", [None, float("nan"), float("inf")])
+def test_no_gate_with_missing_value_passes(value):
+    for name, key in (("mpe_px", "mpe_px"), ("coverage", "coverage"), ("valid_roi_fraction", "valid_roi_fraction"),
+                      ("uncertainty_px_at_infinity", "uncertainty_max_infinity")):
+        out = evaluate_gates({key: value}, {name: 0.5})
+        row = out["gates"][0]
+        assert row["applicable"] is True and row["pass"] is False and out["pass"] is False
+        assert row["value"] is None  # NaN/inf never reach the document
