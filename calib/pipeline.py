@@ -33,6 +33,7 @@ from calib.boards import BoardSpec
 from calib.config import AUTO_LENSMODEL, OPENCV_FISHEYE, CalibrationConfig
 from calib.errors import ConfigError, TooFewViewsError
 from calib.mono import MIN_VIEWS, solve_mono
+from calib.roi import check_roi_fits
 from calib.types import CameraSolution, ImageInput, ProgressFn, ViewObservation, no_progress
 
 
@@ -136,6 +137,7 @@ def run_pipeline_from_observations(
     if len(usable) < MIN_VIEWS:  # before the imagersize: say why the images gave no views
         raise TooFewViewsError(too_few_message(views), {"rejected": rejected_list(views)})
     imagersize = resolve_imagersize(views, config.imagersize)
+    check_roi_fits(config.roi, imagersize)  # before the solve: a polygon outside the image is a config error
 
     extras: dict[str, Any] = {}
     subset_doc = None
@@ -275,8 +277,10 @@ def _run_stereo(
                                    {"camera": icam, "rejected": rejected_list(cam_views)})
     subset_doc = None
     subset_extras: dict[str, Any] = {}
+    sizes = [resolve_imagersize(o, config.imagersize) for o in observations]
+    for size in sizes:
+        check_roi_fits(config.roi, size)
     if config.subset.method != "none":
-        sizes = [resolve_imagersize(o, config.imagersize) for o in observations]
         subset_doc, chosen = _search_subset(
             [list(obs0), list(obs1)], board, config, sizes, progress, subset_extras, paired=True
         )

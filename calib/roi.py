@@ -185,3 +185,25 @@ def parse_roi_spelling(text: str) -> dict[str, Any]:
     if kind == "polygon" and len(nums) >= 6 and len(nums) % 2 == 0:
         return {"kind": "polygon", "points_px": [[nums[i], nums[i + 1]] for i in range(0, len(nums), 2)]}
     raise ConfigError(f"--roi {text!r}: expected full, circle:R, rect:X,Y,W,H or polygon:x1,y1,x2,y2,x3,y3,...")
+
+
+def roi_outline_px(roi: Any, imagersize: tuple[int, int], n: int = 180) -> np.ndarray | None:
+    """(K, 2) px closed outline of the ROI for drawing (a circle is clipped
+    to the image); None for the whole image."""
+    d = roi_dict(roi)
+    w, h = float(imagersize[0]), float(imagersize[1])
+    kind = d.get("kind", "full")
+    if kind == "circle":
+        c = np.array([(w - 1) / 2, (h - 1) / 2])
+        r = float(d["radius_frac"]) * np.hypot(w, h) / 2
+        a = np.linspace(0, 2 * np.pi, n)
+        p = c + r * np.stack([np.cos(a), np.sin(a)], axis=-1)
+        return np.stack([np.clip(p[:, 0], -0.5, w - 0.5), np.clip(p[:, 1], -0.5, h - 0.5)], axis=-1)
+    if kind == "rect":
+        x, y, rw, rh = (float(v) for v in d["xywh_frac"])
+        x0, x1, y0, y1 = x * w - 0.5, (x + rw) * w - 0.5, y * h - 0.5, (y + rh) * h - 0.5
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]])
+    if kind == "polygon":
+        p = np.asarray(d["points_px"], float).reshape(-1, 2)
+        return np.vstack([p, p[:1]])
+    return None

@@ -87,6 +87,23 @@ def _imager_axes(ax: Any, imagersize: tuple[int, int]) -> None:
     ax.add_patch(matplotlib.patches.Rectangle((0, 0), w, h, fill=False, ec=MUTED, lw=0.8))
 
 
+# (points (K, 2) px, label, colour, line style): closed outlines drawn on a map
+Outline = tuple[np.ndarray, str, str, str]
+
+
+def draw_outlines(ax: Any, outlines: Sequence[Outline] | None) -> None:
+    """Draw each outline (the ROI, the valid-intrinsics region) with a legend."""
+    drawn = False
+    for pts, label, colour, style in outlines or []:
+        p = np.asarray(pts, dtype=float).reshape(-1, 2)
+        if len(p) < 3 or not np.all(np.isfinite(p)):
+            continue
+        ax.plot(np.r_[p[:, 0], p[:1, 0]], np.r_[p[:, 1], p[:1, 1]], color=colour, ls=style, lw=1.6, label=label)
+        drawn = True
+    if drawn:
+        ax.legend(frameon=True, loc="lower right", fontsize=7, framealpha=0.85)
+
+
 def residual_histogram(inlier_residuals: np.ndarray, outlier_residuals: np.ndarray) -> str:
     """Histogram of per-corner reprojection error magnitudes.
 
@@ -192,6 +209,7 @@ def heat_map(
     mark: tuple[float, float, str] | None = None,
     width_in: float = 5.6,
     dpi: int = 110,
+    outlines: Sequence[Outline] | None = None,
 ) -> str:
     """Filled-contour map of a scalar over the imager, with labelled iso-curves.
 
@@ -203,6 +221,7 @@ def heat_map(
     mark: optional (x px, y px, label): a point marked with a star and its
     label (e.g. the MPE at the prediction surface's maximum).
     width_in, dpi: figure size (inches) and resolution of the PNG.
+    outlines: closed outlines drawn on top (``draw_outlines``).
     """
     w, h = imagersize
     fig, ax = new_figure(width_in, (width_in - 1.3) * h / w + 0.8, (0.7, 0.7, 0.5, 0.3))
@@ -234,20 +253,24 @@ def heat_map(
                         fontsize=8, fontweight="bold", color=INK, zorder=6,
                         bbox=dict(boxstyle="round,pad=0.25", fc="white", ec=BAD, lw=0.8, alpha=0.9),
                         arrowprops=dict(arrowstyle="->", color=BAD, lw=1))
+    draw_outlines(ax, outlines)
     fig.colorbar(cs, ax=ax, label=colorbar_label, shrink=0.9, format="%.2g", ticks=levels[::2], fraction=0.05, pad=0.03)
     ax.set_title(title)
     return figure_to_data_uri(fig, dpi)
 
 
 def coverage_map(counts: np.ndarray, hull_px: np.ndarray | None, imagersize: tuple[int, int],
-                 fraction: float | None, width_in: float = 4.4, dpi: int = 90) -> str:
+                 fraction: float | None, width_in: float = 4.4, dpi: int = 90,
+                 outlines: Sequence[Outline] | None = None, in_roi: np.ndarray | None = None) -> str:
     """Observed corners per cell of a grid over the imager (darker: more),
     cells without any corner hatched red, the convex hull of all corners
     outlined.
 
     counts: (ny, nx) corners per cell, row 0 = top of the image.
     hull_px: (K, 2) hull vertices, px (None / fewer than 3: not drawn).
-    fraction: covered cells / all cells (0..1), shown in the title.
+    fraction: covered cells / cells in the ROI (0..1), shown in the title.
+    outlines: drawn on top (``draw_outlines``); in_roi: (ny, nx) bool, the
+    cells the fraction counts (empty cells outside it are not hatched).
     """
     w, h = imagersize
     c = np.asarray(counts, dtype=float)
@@ -257,14 +280,14 @@ def coverage_map(counts: np.ndarray, hull_px: np.ndarray | None, imagersize: tup
     im = ax.imshow(np.where(c > 0, c, np.nan), extent=(0, w, h, 0), cmap="Blues", vmin=0, vmax=vmax,
                    interpolation="nearest", aspect="equal")
     ny, nx = c.shape
-    for iy, ix in zip(*np.nonzero(c == 0), strict=False):
+    empty = (c == 0) if in_roi is None or np.shape(in_roi) != c.shape else (c == 0) & np.asarray(in_roi, bool)
+    for iy, ix in zip(*np.nonzero(empty), strict=False):
         ax.add_patch(matplotlib.patches.Rectangle((ix * w / nx, iy * h / ny), w / nx, h / ny, fc=BAD,
                                                   alpha=0.18, ec=BAD, lw=0.3, hatch="//"))
+    lines: list[Outline] = []
     if hull_px is not None and len(hull_px) >= 3:
-        hp = np.asarray(hull_px, dtype=float)
-        ax.plot(np.r_[hp[:, 0], hp[:1, 0]], np.r_[hp[:, 1], hp[:1, 1]], color="#ff7043", lw=1.5,
-                label="outline of all corners")
-        ax.legend(frameon=True, loc="lower right", fontsize=7, framealpha=0.85)
+        lines.append((np.asarray(hull_px, dtype=float), "outline of all corners", "#ff7043", "-"))
+    draw_outlines(ax, lines + list(outlines or []))
     fig.colorbar(im, ax=ax, label="corners per cell", shrink=0.9, fraction=0.05, pad=0.03,
                  ticks=matplotlib.ticker.MaxNLocator(4))
     frac = "" if fraction is None else f": {100 * fraction:.0f} % of cells"

@@ -53,8 +53,8 @@ def format_value(v: Any, digits: int = 4) -> str:
     if isinstance(v, (int, np.integer)):
         return str(int(v))
     if isinstance(v, (float, np.floating)):
-        if not np.isfinite(v):
-            return str(float(v))
+        if not np.isfinite(v):  # never "nan" / "inf" on a page a person reads
+            return "-"
         return f"{float(v):.{digits}g}" if abs(v) >= 1e-3 or v == 0 else f"{float(v):.3e}"
     return str(v)
 
@@ -476,21 +476,30 @@ def _trust_context(q: Mapping[str, Any], cx: Mapping[str, Any], imagersize: tupl
                   "the job kept no grids for the report" if q.get("uncertainty_available")
                   else "the solve kept no covariance")
     missing_what: dict[str, list[str]] = {}  # reason -> what is missing for it
+    outlines = verdict_outlines(q, imagersize)
+    roi_words = q.get("roi_description") if isinstance(q.get("roi_description"), str) else None
+    over = f" over the region of interest ({roi_words})" if roi_words and roi_words != "the whole image" else ""
 
     surf = grid_map(cx.get("prediction_surface"), cx.get("prediction_grid_px"))
-    if surf is not None:
-        iy, ix = np.unravel_index(int(np.nanargmax(surf.values)), surf.values.shape)
+    pmask = cx.get("prediction_roi_mask")
+    if surf is not None and np.isfinite(surf.values).any():
+        sv = surf.values
+        if isinstance(pmask, np.ndarray) and pmask.shape == sv.shape and (pmask & np.isfinite(sv)).any():
+            sv = np.where(pmask, sv, np.nan)
+        iy, ix = np.unravel_index(int(np.nanargmax(sv)), sv.shape)
         top = float(surf.values[iy, ix])
         label = f"MPE {mpe if mpe is not None else top:.3g} px"
         figures.append({
             "src": plots.heat_map(surf.grid_x, surf.grid_y, surf.values, imagersize,
                                   f"Prediction band, {conf}", "px (log scale)",
-                                  vmax=top, log=True, mark=(float(surf.grid_x[ix]), float(surf.grid_y[iy]), label),
-                                  width_in=_TRUST_W_IN, dpi=_TRUST_DPI),
+                                  vmax=max(top, float(np.nanmax(surf.values))), log=True,
+                                  mark=(float(surf.grid_x[ix]), float(surf.grid_y[iy]), label),
+                                  width_in=_TRUST_W_IN, dpi=_TRUST_DPI, outlines=outlines),
             "alt": "prediction surface",
             "caption": f"How far (px) a new measurement of a point may land from where this calibration "
                        f"predicts it, with {conf} confidence; the largest value (star) is the maximum "
-                       f"prediction error, MPE = {label[4:]}: the calibration's worst case anywhere in the image.",
+                       f"prediction error, MPE = {label[4:]}: the calibration's worst case"
+                       + (over if over else " anywhere in the image") + ".",
         })
     else:
         missing_what.setdefault(no_cov, []).append("prediction surface and MPE")
@@ -512,12 +521,12 @@ def _trust_context(q: Mapping[str, Any], cx: Mapping[str, Any], imagersize: tupl
         figures.append({
             "src": plots.heat_map(m.grid_x, m.grid_y, m.values, imagersize, f"Uncertainty {where}",
                                   "px (log scale)", vmax=vmax, points=pts, log=True,
-                                  width_in=_TRUST_W_IN, dpi=_TRUST_DPI),
+                                  width_in=_TRUST_W_IN, dpi=_TRUST_DPI, outlines=outlines),
             "alt": f"projection uncertainty {key.replace('_', ' ')}",
             "caption": f"How much the fitted lens model itself may be off (worst-direction standard deviation, "
                        f"px; sigma {format_value(q.get('sigma_px'), 3)} px, {q.get('sigma_source', '?')}) for {far}; "
                        f"it is small where the board was seen (orange dots) and grows where it was not. "
-                       f"{stats.replace('p95', '95th pct').capitalize()}.",
+                       f"{stats.replace('p95', '95th pct').capitalize()}{over}.",
         })
     if all(m is None for _, _, m in umaps):
         missing_what.setdefault(no_cov, []).append("projection-uncertainty maps")
@@ -528,11 +537,13 @@ def _trust_context(q: Mapping[str, Any], cx: Mapping[str, Any], imagersize: tupl
         hull = cx.get("coverage_hull_px") if isinstance(cx.get("coverage_hull_px"), np.ndarray) else None
         hull_frac = _num(q.get("coverage_hull"))
         figures.append({
-            "src": plots.coverage_map(counts, hull, imagersize, frac, _TRUST_W_IN, _TRUST_DPI),
+            "src": plots.coverage_map(counts, hull, imagersize, frac, _TRUST_W_IN, _TRUST_DPI, outlines=outlines,
+                                      in_roi=cx.get("coverage_in_roi")),
             "alt": "coverage map",
             "caption": f"Where in the image board corners were seen ({counts.shape[1]} x {counts.shape[0]} cells, "
                        f"darker = more corners; hatched red cells saw none)"
-                       + (f": {100 * frac:.0f} % of the cells are covered" if frac is not None else "")
+                       + (f": {100 * frac:.0f} % of the cells{' in the region of interest' if over else ''} "
+                          "are covered" if frac is not None else "")
                        + (f", and the orange outline of all corners spans {100 * hull_frac:.0f} % of the image"
                           if hull_frac is not None else "")
                        + ". Put the board into the red areas in the next views.",
@@ -572,7 +583,31 @@ def _trust_context(q: Mapping[str, Any], cx: Mapping[str, Any], imagersize: tupl
         hint = (" Calibrate with the mrcal backend to get them." if "optimization inputs" in reason
                 or "covariance" in reason else "")
         missing.append(f"No {', '.join(what[:-1]) + ' or ' if len(what) > 1 else ''}{what[-1]}: {reason}.{hint}")
-    return {"figures": figures, "missing": missing, "guidance": guidance, "confidence": conf}
+    vr = q.get("valid_intrinsics_region") if isinstance(q.get("valid_intrinsics_region"), Mapping) else {}
+    region = {"roi": roi_words, "valid": vr.get("description") if isinstance(vr.get("description"), str) else None,
+              "valid_roi_fraction": _num(vr.get("valid_roi_fraction")), "method": vr.get("method")}
+    return {"figures": figures, "missing": missing, "guidance": guidance, "confidence": conf, "region": region}
+
+
+def verdict_outlines(q: Mapping[str, Any], imagersize: tuple[int, int]) -> list[plots.Outline]:
+    """The ROI (dashed, when not the whole image) and mrcal's valid-intrinsics
+    region (solid green) of a quality document, as outlines for the maps."""
+    from calib.roi import roi_outline_px
+
+    out: list[plots.Outline] = []
+    roi = q.get("roi")
+    if isinstance(roi, Mapping):
+        try:
+            line = roi_outline_px(roi, imagersize)
+        except (KeyError, TypeError, ValueError):  # a malformed stored ROI: no outline, the rest still renders
+            line = None
+        if line is not None:
+            out.append((line, "region of interest", "#e91e63", "--"))
+    vr = q.get("valid_intrinsics_region")
+    contour = vr.get("contour_px") if isinstance(vr, Mapping) else None
+    if isinstance(contour, (list, tuple)) and len(contour) >= 3:
+        out.append((np.asarray(contour, dtype=float), "valid-intrinsics region (mrcal)", "#00c853", "-"))
+    return out
 
 
 def next_view_text(nv: Mapping[str, Any], mpe: float | None, quad: np.ndarray | None = None) -> str:

@@ -1,31 +1,42 @@
 """Where in the image the calibration saw corners.
 
 coverage = fraction of the cells of an nx x ny grid over the imager holding at
-least one inlier corner; also the convex-hull area fraction of all corners.
+least one inlier corner, counting only the cells whose centre lies in the
+region of interest (calib.roi); also the convex-hull area fraction of all
+corners (whole image).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
+
+from calib.roi import roi_mask
 
 
 @dataclass
 class Coverage:
     """counts: (ny, nx) inlier corners per cell; fraction: cells with >= 1
-    corner / all cells; hull_fraction: convex-hull area / image area;
-    hull: (K, 2) hull vertices px; corners: (M, 2) the corners px."""
+    corner / cells in the ROI (None when no cell centre lies in the ROI);
+    hull_fraction: convex-hull area / image area; hull: (K, 2) hull vertices
+    px; corners: (M, 2) the corners px; in_roi: (ny, nx) the cells counted;
+    fraction_full_image: the same fraction over all cells."""
 
     counts: np.ndarray
-    fraction: float
+    fraction: float | None
     hull_fraction: float
     hull: np.ndarray
     corners: np.ndarray
+    in_roi: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
+    fraction_full_image: float = 0.0
 
 
-def coverage_from_corners(corners: np.ndarray, imagersize: tuple[int, int], nx: int = 10, ny: int = 10) -> Coverage:
-    """corners: (M, 2) observed pixels (NaN rows ignored)."""
+def coverage_from_corners(corners: np.ndarray, imagersize: tuple[int, int], nx: int = 10, ny: int = 10,
+                          roi: Any = None) -> Coverage:
+    """corners: (M, 2) observed pixels (NaN rows ignored); roi: calib.roi
+    ROI (None: the whole image)."""
     w, h = imagersize
     c = np.asarray(corners, float).reshape(-1, 2)
     c = c[np.all(np.isfinite(c), axis=1)]
@@ -39,7 +50,11 @@ def coverage_from_corners(corners: np.ndarray, imagersize: tuple[int, int], nx: 
         hull_area = float(cv2.contourArea(hull.astype(np.float32)))
     else:
         hull, hull_area = c.copy(), 0.0
-    return Coverage(counts, float(np.mean(counts > 0)), hull_area / float(w * h), hull, c)
+    centres = np.stack(np.meshgrid((np.arange(nx) + 0.5) * w / nx - 0.5, (np.arange(ny) + 0.5) * h / ny - 0.5),
+                       axis=-1)
+    in_roi = roi_mask(roi, imagersize, centres)
+    frac = float(np.mean(counts[in_roi] > 0)) if in_roi.any() else None
+    return Coverage(counts, frac, hull_area / float(w * h), hull, c, in_roi, float(np.mean(counts > 0)))
 
 
 def solution_corners(observations, solution) -> np.ndarray:

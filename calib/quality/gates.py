@@ -43,8 +43,8 @@ __all__ = ["DEFAULT_GATES", "GATE_RULES", "NEEDS_KNOWN_SIGMA", "evaluate_gates"]
 
 # gates that test the fit against a known noise level
 NEEDS_KNOWN_SIGMA = {"alpha", "reduced_chi2_max"}
-SIGMA_UNKNOWN_WHY = ("not applicable: sigma_px (the detector noise) is not configured, so sigma was estimated "
-                     "from the residuals and chi2 = nu by construction; set sigma_px to test the fit")
+SIGMA_UNKNOWN_WHY = ("sigma_px (the detector noise) is not configured: sigma was estimated "
+                     "from the residuals, so chi2 = nu by construction; set sigma_px to test the fit")
 
 
 def _finite(v: Any) -> float | None:

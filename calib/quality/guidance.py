@@ -20,7 +20,7 @@ import mrcal
 import numpy as np
 
 from calib.boards import BoardSpec
-from calib.quality.prediction import grid_gradients, student_beta, surface_from_gradients
+from calib.quality.prediction import grid_gradients, mpe, student_beta, surface_from_gradients
 from calib.quality.uncertainty import UncertaintyContext
 
 REGION_NAMES = [["top-left", "top", "top-right"], ["left", "centre", "right"],
@@ -63,8 +63,11 @@ def candidate_pose(ctx: UncertaintyContext, board: BoardSpec, q_centre: np.ndarr
 
 
 def next_view(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu: int, distance_m: float,
-              alpha: float = 0.05) -> tuple[dict, list[dict]]:
-    """Best candidate view and all candidates ranked (predicted MPE, px)."""
+              alpha: float = 0.05, roi_mask: np.ndarray | None = None) -> tuple[dict, list[dict]]:
+    """Best candidate view and all candidates ranked (predicted MPE, px, over
+    roi_mask: (25, 25) bool over the MPE grid, None = everywhere). Every
+    number in the result is finite (points where the model does not
+    project are left out of the maxima)."""
     if ctx.istate_intrinsics is None or ctx.n_intr_state == 0:
         return {"available": False, "reason": "intrinsics not optimized"}, []
     # y's first block is the intrinsics state, so P Sigma E and E' Sigma E are
@@ -75,7 +78,7 @@ def next_view(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu: int,
     ese = r0[:ni, :ni]
     yg = grid_gradients(ctx, distance_m)
     beta = student_beta(alpha, nu)
-    base = float(surface_from_gradients(yg, r0, s2_px2, beta).max())
+    base = mpe(surface_from_gradients(yg, r0, s2_px2, beta), roi_mask)
     w, h = ctx.imagersize
     cands: list[dict[str, Any]] = []
     for iy, fy in enumerate((1 / 6, 1 / 2, 5 / 6)):
@@ -90,8 +93,8 @@ def next_view(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu: int,
                     r_new = r0 - pse @ di @ np.linalg.solve(np.eye(ni) + ese @ di, pse.T)
                 except np.linalg.LinAlgError:  # a degenerate solve: this candidate cannot be ranked
                     continue
-                m = float(surface_from_gradients(yg, r_new, s2_px2, beta).max())
-                if not np.isfinite(m):
+                m = mpe(surface_from_gradients(yg, r_new, s2_px2, beta), roi_mask)
+                if m is None:
                     continue
                 cands.append({"region": REGION_NAMES[iy][ix], "cell": [ix, iy],
                               "center_px": [float(qc[0]), float(qc[1])],
@@ -101,6 +104,8 @@ def next_view(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu: int,
     if not cands:
         return {"available": False, "reason": "no candidate view fits in the image"}, []
     best = dict(cands[0])
+    if base is None:
+        return {"available": False, "reason": "the current MPE is not finite anywhere in the region of interest"}, []
     best.update(available=True, current_mpe_px=base, mpe_reduction_px=base - best["predicted_mpe_px"],
                 rt_cam_board=[float(v) for v in candidate_pose(ctx, board, np.array(best["center_px"]), distance_m,
                                                               best["tilt_deg"]["about_x"], best["tilt_deg"]["about_y"])])

@@ -8,8 +8,9 @@ For a new corner observed at pixel q at distance d:
 s2 = RSS / nu is the residual scatter per coordinate (px^2), c(q) =
 lambda_max(Var(q)) / s2 the dimensionless fit uncertainty: Var(q) is mrcal's
 linearised projection covariance with the input noise set to sqrt(s2) (the
-unweighted form of the spec), worst direction. MPE = max sigma_p over a 25 x 25
-grid over the whole image.
+unweighted form of the spec), worst direction. MPE = max sigma_p over the
+points of a 25 x 25 grid over the image that lie in the region of interest
+(calib.roi).
 """
 from __future__ import annotations
 
@@ -43,9 +44,12 @@ def prediction_surface(ctx: UncertaintyContext, s2_px2: float, nu: int, distance
     return student_beta(alpha, nu) * np.sqrt(s2_px2 + lam), q
 
 
-def mpe(surface: np.ndarray) -> float:
-    """Maximum predicted error (px) of a prediction surface (NaNs ignored)."""
-    return float(np.nanmax(surface))
+def mpe(surface: np.ndarray, mask: np.ndarray | None = None) -> float | None:
+    """Maximum predicted error (px) of a prediction surface over mask (same
+    shape, bool; None: everywhere), NaNs ignored; None when no value is finite."""
+    v = np.asarray(surface, float) if mask is None else np.asarray(surface, float)[mask]
+    v = v[np.isfinite(v)]
+    return float(v.max()) if v.size else None
 
 
 def surface_from_gradients(y: np.ndarray, sigma_r: np.ndarray, s2_px2: float, beta: float) -> np.ndarray:

@@ -240,9 +240,11 @@ def uncertainty_grid(ctx: UncertaintyContext, sigma_px: float, distance_m: float
     return worst_direction_stdev(cov), q
 
 
-def grid_stats(values: np.ndarray) -> dict[str, float | None]:
-    """{"max", "p95", "median"} of finite grid values (px); all None when no value is finite."""
-    v = values[np.isfinite(values)]
+def grid_stats(values: np.ndarray, mask: np.ndarray | None = None) -> dict[str, float | None]:
+    """{"max", "p95", "median"} of finite grid values (px), only where mask
+    (same shape, bool; None: everywhere) is set; all None when no value is finite."""
+    v = values if mask is None else values[mask]
+    v = v[np.isfinite(v)]
     if v.size == 0:
         return {"max": None, "p95": None, "median": None}
     return {"max": float(v.max()), "p95": float(np.percentile(v, 95)), "median": float(np.median(v))}

@@ -44,6 +44,7 @@ class PageReport:
     title: str = ""
     page_height: int = 0
     screenshot_png: bytes = b""
+    text: str = ""  # document.body.innerText: what a person reads
 
 
 class _Pipe:
@@ -139,11 +140,13 @@ def inspect_page(url: str, width: int = 1280, timeout: float = 60.0) -> PageRepo
         pipe.call("Page.navigate", {"url": url}, session=sess)
         pipe.wait_event("Page.loadEventFired", timeout=timeout)
         js = ("JSON.stringify({title: document.title, h: document.documentElement.scrollHeight,"
+              " text: document.body ? document.body.innerText : '',"
               " imgs: Array.from(document.images).map(i => ({src: i.getAttribute('src').slice(0, 40),"
               " complete: i.complete, width: i.naturalWidth, height: i.naturalHeight}))})")
         res = pipe.call("Runtime.evaluate", {"expression": js, "returnByValue": True}, session=sess)
         page = json.loads(res["result"]["value"])
         out.title, out.page_height, out.images = page["title"], int(page["h"]), page["imgs"]
+        out.text = page["text"]
         pipe.call("Emulation.setDeviceMetricsOverride",
                   {"width": width, "height": min(out.page_height, 16000), "deviceScaleFactor": 1,
                    "mobile": False}, session=sess)

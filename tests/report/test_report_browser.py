@@ -57,3 +57,48 @@ def test_browser_check_catches_broken_and_external_resources(tmp_path):
     assert [i["complete"] and i["width"] > 0 for i in seen.images] == [False, False]
     assert any("undefined_function" in e for e in seen.console_errors)
     assert any(u.startswith("http://127.0.0.1:9/") for u in seen.requests)
+
+
+NO_NUMBER = re.compile(r"\b(nan|NaN|None|inf)\b")
+
+
+def test_no_nan_or_none_on_the_rendered_page(mono_result, tmp_path):
+    """What a person reads in Chromium holds no "nan" / "None", even when the
+    document carries NaN or null figures (a next-view block without a current
+    MPE, a gate whose figure is unavailable); the chi2 gate without sigma_px
+    reads "not applicable" with the reason."""
+    import copy
+    import dataclasses
+
+    from report.render import render_report
+
+    result, images = mono_result
+    doc = copy.deepcopy(result.document)
+    q = doc["cameras"][0]["quality"]
+    q["next_view"].update(current_mpe_px=float("nan"), mpe_reduction_px=float("nan"))
+    q["s_px"] = float("nan")
+    q["verdict"]["gates"].append({"name": "uncertainty_px_at_infinity", "value": None, "threshold": 0.3,
+                                  "pass": False, "applicable": True})
+    html = render_report(dataclasses.replace(result, document=doc), images)
+    path = tmp_path / "report.html"
+    path.write_text(html, encoding="utf-8")
+    seen = _inspect(path)
+    assert seen.console_errors == []
+    assert len(seen.text) > 2000 and "Camera 0" in seen.text
+    bad = [seen.text[max(0, m.start() - 60): m.end() + 20] for m in NO_NUMBER.finditer(seen.text)]
+    assert not bad, bad
+    assert "not applicable" in seen.text and "sigma_px" in seen.text
+    assert "could not be computed" in seen.text  # the null-valued gate says why it fails
+    assert "Next view:" in seen.text and "Region of interest: the whole image" in seen.text
+
+
+def test_mpe_after_it_plot_has_every_region(mono_result):
+    """The next-view map labels every 3 x 3 region with a finite predicted MPE."""
+    cands = mono_result[0].extras["next_view_candidates"]
+    cells = {tuple(c["cell"]) for c in cands}
+    assert len(cells) == 9
+    assert all(np.isfinite(c["predicted_mpe_px"]) and c["predicted_mpe_px"] > 0 for c in cands)
+    nv = mono_result[0].document["cameras"][0]["quality"]["next_view"]
+    for k in ("current_mpe_px", "predicted_mpe_px", "mpe_reduction_px"):
+        assert isinstance(nv[k], float) and np.isfinite(nv[k]), (k, nv[k])
+    assert nv["predicted_mpe_px"] <= nv["current_mpe_px"]
