@@ -398,9 +398,18 @@ def summary_text(doc: dict[str, Any]) -> str:
             lines.append(f"  fx {k[0]:.3f}  fy {k[1]:.3f}  cx {k[2]:.3f}  cy {k[3]:.3f}  (px)")
         for r in c.get("images_rejected") or []:
             lines.append(f"  rejected {r.get('image')}: {r.get('reason')}")
-        v = (c.get("quality") or {}).get("verdict")
+        q = c.get("quality") or {}
+        v = q.get("verdict")
         if isinstance(v, dict):
-            lines.append(f"  verdict: {'PASS' if v.get('pass') else 'FAIL'}")
+            failed = [g.get("name") for g in v.get("gates") or [] if g.get("applicable", True) and not g.get("pass")]
+            skipped = [g.get("name") for g in v.get("gates") or [] if g.get("applicable") is False]
+            lines.append(f"  verdict: {'PASS' if v.get('pass') else 'FAIL'}"
+                         + (f"  failed: {', '.join(map(str, failed))}" if failed else "")
+                         + (f"  not applicable: {', '.join(map(str, skipped))}" if skipped else "")
+                         + (f"  (over {q['roi_description']})" if q.get("roi_description") else ""))
+        vr = q.get("valid_intrinsics_region")
+        if isinstance(vr, dict) and vr.get("description"):
+            lines.append(f"  {vr['description']}")
     st = doc.get("stereo")
     if isinstance(st, dict) and "baseline_m" in st:
         lines.append(f"stereo: baseline {st['baseline_m'] * 1000:.2f} mm  rms {st.get('rms_px', float('nan')):.4f} px")

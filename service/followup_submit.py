@@ -16,7 +16,7 @@ from pydantic import ValidationError
 from calib.config import CalibrationConfig
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
-from service.submit import check_images
+from service.submit import check_images, check_roi_in_images
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
 from store.followups import NewFollowupJob, create_followup_job, job_kind
@@ -93,6 +93,8 @@ def submit_rerun(conn: sqlite3.Connection, parent: Job, change: dict[str, Any], 
                        "(there are no images to detect a different board in)")
     inputs = [NewInput(camera=i.camera, idx=i.idx, kind=i.kind, name=i.name, sha256=i.sha256,
                        size_bytes=i.size_bytes, width=i.width, height=i.height) for i in job_inputs(conn, parent.id)]
+    sizes = [[(int(i.width), int(i.height))] for i in inputs if i.width and i.height]
+    check_roi_in_images(config, sizes)  # a polygon ROI outside the parent's images: 422, nothing created
     return create_followup_job(conn, NewFollowupJob(
         kind="calibration", parent_id=parent.id, mode=parent.mode, input_kind=parent.input_kind,
         config=config.model_dump(mode="json"), inputs=inputs, options={"config_change": change},

@@ -46,6 +46,22 @@ def test_bad_verdict_config_is_422_and_stores_nothing(server: Server, datasets: 
     assert _counts(server) == before  # no job, no inputs, no blobs
 
 
+def test_rerun_with_a_polygon_outside_the_parent_images_is_422(server: Server, datasets: Path) -> None:
+    with server.client() as c:
+        r = submit(c, image_files(left_images(datasets, 4)), {"board": BOARD, "subset": {"method": "none"}})
+        parent = wait_done(c, r.json()["id"])
+        assert parent["status"] == "succeeded", parent
+        before = _counts(server)
+        bad = {"roi": {"kind": "polygon", "points_px": [[10, 10], [630, 10], [10, 490]]}}  # 640x480 images
+        err = assert_error_shape(c.post(f"/api/v1/calibrations/{parent['id']}/rerun", json={"config": bad}),
+                                 422, "invalid_config")
+        assert "outside the 640x480 image" in err["message"]
+        assert _counts(server) == before
+        ok = {"roi": {"kind": "polygon", "points_px": [[10, 10], [630, 10], [10, 470]]}}
+        r = c.post(f"/api/v1/calibrations/{parent['id']}/rerun", json={"config": ok})
+        assert r.status_code == 202, r.text
+
+
 def test_roi_used_recorded_and_region_in_the_downloaded_model(server: Server, datasets: Path) -> None:
     import mrcal
 
