@@ -77,6 +77,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="working distance (m) for the uncertainty figures")
     q.add_argument("--gate", action="append", default=[], metavar="NAME=VALUE",
                    help="pass/fail gate, repeatable, e.g. --gate mpe_px=0.5")
+    q.add_argument("--roi", default=None, metavar="SPEC",
+                   help="region of interest the verdict's figures are taken over: full (default), circle:R "
+                        "(R = fraction of the half-diagonal, about the image centre), rect:X,Y,W,H (fractions "
+                        "of the image), polygon:x1,y1,x2,y2,... (px)")
+    q.add_argument("--confidence", type=float, default=None, metavar="P",
+                   help="level of the prediction band the MPE is the half-width of (default 0.95)")
     p.add_argument("--station", default=None, help="station id recorded in the config")
     p.add_argument("--no-reseed", action="store_true",
                    help="keep the first solve even when it fails a plausibility check (no re-seeding)")
@@ -189,6 +195,16 @@ def build_config(args: argparse.Namespace):
         cfg["working_distance_m"] = args.working_distance
     if args.gate:
         cfg["gates"] = parse_gates(args.gate)
+    if args.roi is not None:
+        from calib.errors import ConfigError
+        from calib.roi import parse_roi_spelling
+
+        try:
+            cfg["roi"] = parse_roi_spelling(args.roi)
+        except ConfigError as e:
+            raise UsageError(e.message) from None
+    if args.confidence is not None:
+        cfg["confidence"] = args.confidence
     if args.imagersize:
         cfg["imagersize"] = tuple(args.imagersize)
     if args.station:
@@ -382,9 +398,18 @@ def summary_text(doc: dict[str, Any]) -> str:
             lines.append(f"  fx {k[0]:.3f}  fy {k[1]:.3f}  cx {k[2]:.3f}  cy {k[3]:.3f}  (px)")
         for r in c.get("images_rejected") or []:
             lines.append(f"  rejected {r.get('image')}: {r.get('reason')}")
-        v = (c.get("quality") or {}).get("verdict")
+        q = c.get("quality") or {}
+        v = q.get("verdict")
         if isinstance(v, dict):
-            lines.append(f"  verdict: {'PASS' if v.get('pass') else 'FAIL'}")
+            failed = [g.get("name") for g in v.get("gates") or [] if g.get("applicable", True) and not g.get("pass")]
+            skipped = [g.get("name") for g in v.get("gates") or [] if g.get("applicable") is False]
+            lines.append(f"  verdict: {'PASS' if v.get('pass') else 'FAIL'}"
+                         + (f"  failed: {', '.join(map(str, failed))}" if failed else "")
+                         + (f"  not applicable: {', '.join(map(str, skipped))}" if skipped else "")
+                         + (f"  (over {q['roi_description']})" if q.get("roi_description") else ""))
+        vr = q.get("valid_intrinsics_region")
+        if isinstance(vr, dict) and vr.get("description"):
+            lines.append(f"  {vr['description']}")
     st = doc.get("stereo")
     if isinstance(st, dict) and "baseline_m" in st:
         lines.append(f"stereo: baseline {st['baseline_m'] * 1000:.2f} mm  rms {st.get('rms_px', float('nan')):.4f} px")
