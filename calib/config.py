@@ -2,7 +2,8 @@
 the worker (validation lives here so every entry point agrees)."""
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import re
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -20,6 +21,9 @@ DEFAULT_LENSMODEL = "LENSMODEL_OPENCV8"
 OPENCV_FISHEYE = "OPENCV_FISHEYE"
 # the lens model chosen from the data by cross-validation (calib/mono/lens_choice.py)
 AUTO_LENSMODEL = "auto"
+# config.profile: an acceptance profile's name, optionally pinned to a version
+# ("line3" | "line3@2"); the service resolves it to name@version before a job runs
+PROFILE_REF = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}(@[1-9][0-9]{0,8})?$")
 
 
 class SubsetConfig(BaseModel):
@@ -66,6 +70,16 @@ class CalibrationConfig(BaseModel):
     # stereo: pair cam0/cam1 files by view number ("name") or by upload order
     # ("order", only when asked for); calib.stereo.pairing
     pairing: Literal["name", "order"] = "name"
+    # the acceptance profile whose keys this config was resolved from (explicit keys win)
+    profile: str | None = None
+
+    @field_validator("profile")
+    @classmethod
+    def _profile_ref_ok(cls, v: str | None) -> str | None:
+        if v is not None and not PROFILE_REF.match(v):
+            raise ValueError(f"invalid profile reference {v!r}: expected 'name' or 'name@version' "
+                             "(letters, digits, '.', '_', '-')")
+        return v
 
     @field_validator("board")
     @classmethod
@@ -112,6 +126,14 @@ class CalibrationConfig(BaseModel):
     @property
     def board_spec(self) -> BoardSpec:
         return parse_board(self.board)
+
+    def profile_ref(self) -> dict[str, Any] | None:
+        """``{"name": str, "version": int | None}`` of ``profile`` (version None
+        when not pinned), or None without a profile: the result's ``profile``."""
+        if self.profile is None:
+            return None
+        name, _, version = self.profile.partition("@")
+        return {"name": name, "version": int(version) if version else None}
 
 
 __all__ = ["AUTO_LENSMODEL", "CalibrationConfig", "SubsetConfig", "BoardSpecError", "DEFAULT_LENSMODEL",

@@ -21,6 +21,7 @@ Result document (the public contract; add keys, never rename):
                   "quality": {...} (issue 5)}],
      "stereo": {...} (stereo only), "subset": {...} (when searched),
      "config": {... effective config ...},
+     "profile": {"name", "version"} | null (the acceptance profile the config was resolved from),
      "versions": {"mrcal", "opencv", "numpy", "calsvc"}}
 """
 from __future__ import annotations
@@ -170,6 +171,7 @@ def run_pipeline_from_observations(
     document = {
         "cameras": [cam_doc],
         "config": config.model_dump(mode="json"),
+        "profile": config.profile_ref(),
         "versions": _versions(),
     }
     if subset_doc is not None:
@@ -305,6 +307,7 @@ def _run_stereo(
         "cameras": cam_docs,
         "stereo": stereo_doc,
         "config": config.model_dump(mode="json"),
+        "profile": config.profile_ref(),
         "versions": _versions(),
     }
     if subset_doc is not None:

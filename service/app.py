@@ -11,7 +11,17 @@ import anyio
 from fastapi import FastAPI
 
 from service.errors import install_error_handlers
-from service.routes import calibrations, docs, followups, health, models, report_link, reports, stereo_exports
+from service.routes import (
+    calibrations,
+    docs,
+    followups,
+    health,
+    models,
+    profiles,
+    report_link,
+    reports,
+    stereo_exports,
+)
 from service.settings import Settings
 from store import open_data_dir
 from store.gc import collect_garbage
@@ -49,6 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(report_link.router)
     app.include_router(stereo_exports.router)
     app.include_router(followups.router)
+    app.include_router(profiles.router)
     return app
 
 

@@ -51,6 +51,7 @@ class Principal:
     key_id: str | None
     station: str | None
     scopes: frozenset[str]
+    profile: str | None = None  # the key's default acceptance profile (service.job_config)
 
     @property
     def admin(self) -> bool:
@@ -80,7 +81,7 @@ class Principal:
 
     @classmethod
     def of_key(cls, key: ApiKey) -> Principal:
-        return cls(key.id, key.station, key.scopes)
+        return cls(key.id, key.station, key.scopes, key.profile)
 
 
 ANONYMOUS_ADMIN = Principal(None, None, frozenset({"admin", "submit", "read"}))

@@ -1,5 +1,5 @@
 """The ``calsvc`` console script: serve, worker, migrate here, and the
-commands with modules of their own (calibrate, demo, keys, backup/restore,
+commands with modules of their own (calibrate, demo, keys, profiles, backup/restore,
 stereo-errors). Every command takes ``--data-dir`` (env CALSVC_DATA_DIR,
 default ./var)."""
 from __future__ import annotations
@@ -16,7 +16,7 @@ from service.settings import Settings
 
 # (command, module with add_parser(sub) and run(args)); backup also adds restore
 _COMMAND_MODULES = [("calibrate", "service.cli_calibrate"), ("demo", "service.cli_demo"),
-                    ("keys", "service.cli_keys"), ("backup", "service.cli_backup"),
+                    ("keys", "service.cli_keys"), ("profiles", "service.cli_profiles"), ("backup", "service.cli_backup"),
                     ("stereo-errors", "service.cli_stereo_errors")]
 
 

@@ -4,6 +4,8 @@
 the key id and then the new token ALONE on its last line; the token is shown
 only this once (the database keeps its sha256). ``--scope admin`` makes an
 admin key (every scope, every station; ``--station`` optional).
+``--profile NAME`` (or ``NAME@VERSION``) binds the key to a default
+acceptance profile: its jobs use it when their config names none.
 """
 from __future__ import annotations
 
@@ -31,6 +33,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c.add_argument("--station", default=None, help="station the key acts for (required unless --scope admin)")
     c.add_argument("--scope", default="submit,read", help="comma-separated: submit, read, admin (default submit,read)")
     c.add_argument("--label", default="", help="free text shown by `keys list`")
+    c.add_argument("--profile", default=None, help="default acceptance profile of the key's jobs: NAME (its newest "
+                   "version when a job is submitted) or NAME@VERSION; it must exist")
     c.set_defaults(keys_func=_create)
 
     ls = ksub.add_parser("list", help="list keys (never their tokens)")
@@ -57,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def create_key_token(data_dir: Path | str, station: str | None, scopes: str = "submit,read",
-                     label: str = "") -> str:
+                     label: str = "", profile: str | None = None) -> str:
     """Create a key in ``data_dir`` and return its token (for programs that
     start their own server, e.g. a demo or a test)."""
     from store import open_data_dir
@@ -65,21 +69,30 @@ def create_key_token(data_dir: Path | str, station: str | None, scopes: str = "s
 
     conn, _ = open_data_dir(data_dir)
     try:
-        return create_key(conn, station=station, scopes=scopes, label=label)[1]
+        return create_key(conn, station=station, scopes=scopes, label=label, profile=profile)[1]
     finally:
         conn.close()
 
 
 def _create(conn, args: argparse.Namespace) -> int:
+    from service.errors import ApiError
+    from service.job_config import find_profile
     from store.keys import create_key
 
+    if args.profile is not None:
+        try:
+            find_profile(conn, args.profile)
+        except ApiError as e:
+            print(f"calsvc keys: error: --profile: {e.message.removeprefix('config.profile: ')}", file=sys.stderr)
+            return 2
     try:
-        key, token = create_key(conn, station=args.station, scopes=args.scope, label=args.label)
+        key, token = create_key(conn, station=args.station, scopes=args.scope, label=args.label,
+                                profile=args.profile)
     except ValueError as e:
         print(f"calsvc keys: error: {e}", file=sys.stderr)
         return 2
     print(f"created key {key.id} station={key.station or '-'} scopes={','.join(sorted(key.scopes))}"
-          " (the token below is shown only once)")
+          + (f" profile={key.profile}" if key.profile else "") + " (the token below is shown only once)")
     print(token)
     return 0
 
@@ -91,13 +104,13 @@ def _list(conn, args: argparse.Namespace) -> int:
     if args.json:
         for k in keys:
             print(json.dumps({"id": k.id, "station": k.station, "scopes": sorted(k.scopes), "label": k.label,
-                              "created_at": k.created_at, "revoked_at": k.revoked_at}))
+                              "profile": k.profile, "created_at": k.created_at, "revoked_at": k.revoked_at}))
         return 0
-    print(f"{'id':14}{'station':20}{'scopes':22}{'created (UTC)':22}{'state':10}label")
+    print(f"{'id':14}{'station':20}{'scopes':22}{'profile':20}{'created (UTC)':22}{'state':10}label")
     for k in keys:
         state = "revoked" if k.revoked_at is not None else "active"
-        print(f"{k.id:14}{(k.station or '-'):20}{','.join(sorted(k.scopes)):22}{_t(k.created_at):22}"
-              f"{state:10}{k.label}")
+        print(f"{k.id:14}{(k.station or '-'):20}{','.join(sorted(k.scopes)):22}{(k.profile or '-'):20}"
+              f"{_t(k.created_at):22}{state:10}{k.label}")
     return 0
 
 

@@ -11,11 +11,10 @@ import sqlite3
 from typing import Any
 
 import numpy as np
-from pydantic import ValidationError
 
-from calib.config import CalibrationConfig
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
+from service.job_config import apply_profile, validated_config
 from service.submit import check_images, check_roi_in_images
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
@@ -26,26 +25,6 @@ from store.results import get_result
 # selfcal correspondence tables larger than this are refused (413-like 422)
 MAX_CORRESPONDENCES = 200_000
 PAIR_FIELDS = {"left", "right"}
-
-
-def merge_config(base: dict[str, Any], change: dict[str, Any]) -> dict[str, Any]:
-    """``change`` merged over ``base``: nested dicts key by key, any other
-    value replaces (so ``{"subset": {"method": "mcm"}}`` keeps the other
-    subset settings)."""
-    out = dict(base)
-    for k, v in change.items():
-        out[k] = merge_config(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def _validated(config: dict[str, Any]) -> CalibrationConfig:
-    try:
-        return CalibrationConfig.model_validate(config)
-    except ValidationError as e:
-        errors = json.loads(e.json(include_url=False, include_context=False))
-        first = errors[0] if errors else {}
-        where = ".".join(str(p) for p in first.get("loc", [])) or "config"
-        raise ApiError(422, "invalid_config", f"config.{where}: {first.get('msg', 'invalid')}", errors) from None
 
 
 def _require_finished(parent: Job, *, succeeded: bool) -> None:
@@ -77,15 +56,18 @@ def require_stereo_rig(conn: sqlite3.Connection, parent: Job) -> None:
 
 
 def submit_rerun(conn: sqlite3.Connection, parent: Job, change: dict[str, Any], *, max_attempts: int) -> str:
-    """A re-run of ``parent`` with ``change`` merged over its config; it
-    reuses the parent's stored files (no upload) and, unless the board
-    changed, its corners. Returns the new job id."""
+    """A re-run of ``parent`` with ``change`` merged over its config (its
+    acceptance profile stays the parent's pinned version unless ``change``
+    names one: service.job_config.apply_profile); it reuses the parent's
+    stored files (no upload) and, unless the board changed, its corners.
+    Returns the new job id."""
     _require_kind(conn, parent, ("calibration",), "a re-run")
     _require_finished(parent, succeeded=False)
     if not isinstance(change, dict):
         raise ApiError(422, "invalid_config", "config must be a JSON object (the keys to change)")
-    merged = merge_config(parent.config, change)
-    config = _validated(merged)
+    # the parent's config is resolved already (its profile pinned): a change naming
+    # a profile puts that profile's keys over it, the change's own keys over those
+    config = validated_config(apply_profile(conn, parent.config, change))
     if config.mode != parent.mode:
         raise ApiError(422, "invalid_config", f"a re-run cannot change the mode ({parent.mode} -> {config.mode})")
     if parent.input_kind == "corners" and config.board != parent.config.get("board"):

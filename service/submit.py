@@ -7,13 +7,11 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import sqlite3
 from dataclasses import dataclass
 from typing import Any
 
 import PIL.Image
-from pydantic import ValidationError
 
 from calib.config import CalibrationConfig
 from calib.errors import ConfigError, ImageError
@@ -23,6 +21,7 @@ from calib.io.images import decode_gray
 from calib.roi import check_roi_fits
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
+from service.job_config import config_object, resolve_config, validated_config
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
 from store.jobs import IdempotencyConflict, NewInput, NewJob, create_job
@@ -37,17 +36,18 @@ class Submitted:
     created: bool
 
 
-def parse_config(upload: Upload) -> CalibrationConfig:
-    text = upload.fields.get("config")
-    if text is None:
-        raise ApiError(422, "invalid_config", "missing form field 'config' (calibration config JSON)")
-    try:
-        return CalibrationConfig.model_validate_json(text)
-    except ValidationError as e:
-        errors = json.loads(e.json(include_url=False, include_context=False))
-        first = errors[0] if errors else {}
-        where = ".".join(str(p) for p in first.get("loc", [])) or "config"
-        raise ApiError(422, "invalid_config", f"config.{where}: {first.get('msg', 'invalid')}", errors) from None
+def parse_config(upload: Upload, conn: sqlite3.Connection | None = None,
+                 default_profile: str | None = None) -> CalibrationConfig:
+    """The upload's ``config`` resolved against its acceptance profile (or
+    ``default_profile``, the key's) and validated (service.job_config); 422
+    for bad JSON, a bad key or an unknown profile. Without ``conn`` a config
+    naming a profile is refused (there is no profile table to read)."""
+    explicit = config_object(upload.fields.get("config"))
+    if conn is None:
+        if explicit.get("profile") is not None:
+            raise ApiError(422, "unknown_profile", "config.profile: no profile store here")
+        return validated_config(explicit)
+    return resolve_config(conn, explicit, default_profile)
 
 
 def camera_file_lists(config: CalibrationConfig, upload: Upload) -> tuple[str, list[list[UploadedFile]]]:
@@ -161,9 +161,10 @@ def request_digest(config_text: str, kind: str, cams: list[list[UploadedFile]]) 
 
 def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_attempts: int,
            idempotency_key: str | None = None, idempotency_scope: str = "",
-           station: str | None = None) -> Submitted:
-    """Validate ``upload`` and create its job (blocking; run in a thread)."""
-    config = parse_config(upload)
+           station: str | None = None, default_profile: str | None = None) -> Submitted:
+    """Validate ``upload`` and create its job (blocking; run in a thread).
+    ``default_profile``: the acceptance profile of a config that names none."""
+    config = parse_config(upload, conn, default_profile)
     kind, cams = camera_file_lists(config, upload)
     if kind == "images":
         sizes = check_images(cams)

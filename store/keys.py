@@ -29,6 +29,7 @@ class ApiKey:
     label: str
     created_at: float
     revoked_at: float | None
+    profile: str | None = None  # default acceptance profile of the key's jobs ("NAME" or "NAME@N")
 
     @property
     def admin(self) -> bool:
@@ -56,9 +57,11 @@ def parse_scopes(text: str | list[str] | tuple[str, ...]) -> frozenset[str]:
 
 
 def create_key(conn: sqlite3.Connection, *, station: str | None, scopes: frozenset[str] | str,
-               label: str = "", now: float | None = None) -> tuple[ApiKey, str]:
+               label: str = "", now: float | None = None, profile: str | None = None) -> tuple[ApiKey, str]:
     """Create a key; returns (key row, the token). The token is not stored and
-    cannot be recovered. A key without ``admin`` must belong to a station."""
+    cannot be recovered. A key without ``admin`` must belong to a station.
+    ``profile``: the acceptance profile its jobs use when their config names
+    none (checked to exist by the caller)."""
     scopes = parse_scopes(scopes) if isinstance(scopes, str) else parse_scopes(sorted(scopes))
     if station is not None and not station.strip():
         raise ValueError("station must not be empty")
@@ -68,10 +71,10 @@ def create_key(conn: sqlite3.Connection, *, station: str | None, scopes: frozens
     token = secrets.token_urlsafe(32)
     key_id = secrets.token_hex(6)
     with write_tx(conn):
-        conn.execute("INSERT INTO api_keys (id, token_sha256, station, scopes, label, created_at)"
-                     " VALUES (?, ?, ?, ?, ?, ?)",
-                     (key_id, token_digest(token), station, ",".join(sorted(scopes)), label, now))
-    return ApiKey(key_id, station, scopes, label, now, None), token
+        conn.execute("INSERT INTO api_keys (id, token_sha256, station, scopes, label, created_at, profile)"
+                     " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                     (key_id, token_digest(token), station, ",".join(sorted(scopes)), label, now, profile))
+    return ApiKey(key_id, station, scopes, label, now, None, profile), token
 
 
 def lookup_token(conn: sqlite3.Connection, token: str) -> ApiKey | None:
@@ -99,4 +102,5 @@ def revoke_key(conn: sqlite3.Connection, key_id: str, now: float | None = None) 
 
 def _key(row: sqlite3.Row) -> ApiKey:
     return ApiKey(id=row["id"], station=row["station"], scopes=frozenset(row["scopes"].split(",")),
-                  label=row["label"], created_at=row["created_at"], revoked_at=row["revoked_at"])
+                  label=row["label"], created_at=row["created_at"], revoked_at=row["revoked_at"],
+                  profile=row["profile"])

@@ -71,7 +71,7 @@ async def create_calibration(
             try:
                 return submit(conn, blobs, upload, max_attempts=settings.max_attempts,
                               idempotency_key=idempotency_key, idempotency_scope=principal.idempotency_scope,
-                              station=principal.submit_station)
+                              station=principal.submit_station, default_profile=principal.profile)
             finally:
                 conn.close()
 

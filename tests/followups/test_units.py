@@ -12,7 +12,8 @@ from calib.io.corners_vnl import write_corners_vnl
 from calib.types import ViewObservation
 from report.sections_followup import config_changes
 from service.errors import ApiError
-from service.followup_submit import merge_config, parse_correspondences
+from service.followup_submit import parse_correspondences
+from service.job_config import merge_config
 from store import open_data_dir
 from store.followups import (
     FollowupCompletion,

@@ -27,10 +27,12 @@ DECLARED = {
     "result_models": ["job_id", "camera", "sha256"],
     "report_sections": ["id", "job_id", "name", "position", "html", "created_at"],
     "workers": ["id", "pid", "host", "started_at", "heartbeat_at", "current_job", "stopped_at"],
-    "api_keys": ["id", "token_sha256", "station", "scopes", "label", "created_at", "revoked_at"],
+    "api_keys": ["id", "token_sha256", "station", "scopes", "label", "created_at", "revoked_at",
+                 "profile"],
     "derived_jobs": ["job_id", "parent_id", "options", "correspondences", "input_source"],
     "stereo_error_models": ["job_id", "calibration_id", "document", "created_at"],
     "calibration_versions": ["job_id", "root_id", "parent_id", "version", "reason", "created_at"],
+    "profiles": ["name", "version", "config", "description", "created_by", "created_at"],
 }
 DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
                     "job_cameras_serial", "job_inputs_sha", "job_progress_job", "api_keys_station",
