@@ -44,9 +44,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("images", nargs="*", metavar="IMAGE",
                    help="image files, directories or glob patterns (mono)")
-    p.add_argument("--board", required=True, help="board string, e.g. chessboard:9x6:0.025")
+    p.add_argument("--board", default=None, help="board string, e.g. chessboard:9x6:0.025 (required unless "
+                   "--profile gives it)")
+    p.add_argument("--profile", default=None, metavar="NAME[@VERSION]",
+                   help="acceptance profile from the --data-dir database (`calsvc profiles`): its keys, with "
+                        "the flags given here over them, as a job's config.profile")
     p.add_argument("--lensmodel", default=None, help="mrcal lens model (default LENSMODEL_OPENCV8)")
-    p.add_argument("--backend", choices=("mrcal", "opencv"), default="mrcal")
+    p.add_argument("--backend", choices=("mrcal", "opencv"), default=None, help="solver (default mrcal)")
     p.add_argument("--json", action="store_true", help="print the result document as JSON to stdout")
     p.add_argument("--out", metavar="DIR", help="write camera-N.cameramodel, result.json, report.html here")
     p.add_argument("--formats", default="", metavar="LIST",
@@ -57,7 +61,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="camera serial, once per camera (recorded in the config; ROS camera_name)")
     p.add_argument("--no-report", action="store_true", help="with --out: skip report.html")
     p.add_argument("--data-dir", default=os.environ.get("CALSVC_DATA_DIR", "./var"),
-                   help="data directory (env CALSVC_DATA_DIR; unused by calibrate, accepted everywhere)")
+                   help="data directory (env CALSVC_DATA_DIR): read for --profile only")
     st = p.add_argument_group("stereo")
     st.add_argument("--cam0", nargs="+", metavar="GLOB_OR_DIR", help="camera-0 images (stereo)")
     st.add_argument("--cam1", nargs="+", metavar="GLOB_OR_DIR", help="camera-1 images (stereo)")
@@ -175,8 +179,13 @@ def build_config(args: argparse.Namespace):
         raise UsageError("--corners needs --imagersize W H")
     if not (args.corners or args.images or stereo):
         raise UsageError("no input: give IMAGE... (files, directories or globs), --cam0/--cam1, or --corners")
-    cfg: dict[str, Any] = {"board": args.board, "backend": args.backend,
-                           "mode": "stereo" if stereo else "mono"}
+    if args.board is None and args.profile is None:
+        raise UsageError("--board is required (or a --profile that gives it)")
+    cfg: dict[str, Any] = {"mode": "stereo" if stereo else "mono"}
+    if args.board is not None:
+        cfg["board"] = args.board
+    if args.backend is not None:
+        cfg["backend"] = args.backend
     if args.lensmodel:
         cfg["lensmodel"] = args.lensmodel
     subset: dict[str, Any] = {}  # unset: CalibrationConfig's defaults, the same as the service's
@@ -215,11 +224,35 @@ def build_config(args: argparse.Namespace):
         cfg["pairing"] = args.pairing
     if args.no_reseed:
         cfg["reseed"] = False
+    if args.profile is not None:
+        cfg = _with_profile(args, cfg)
     try:
         return CalibrationConfig(**cfg)
     except ValidationError as e:
         msgs = "; ".join(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors())
         raise UsageError(f"invalid configuration: {msgs}") from None
+
+
+def _with_profile(args: argparse.Namespace, cfg: dict[str, Any]) -> dict[str, Any]:
+    """``cfg`` (the flags given) over the profile ``--profile`` names, read
+    from the ``--data-dir`` database, exactly as the service resolves a job's
+    config.profile (service.job_config). Raises UsageError."""
+    from service.errors import ApiError
+    from service.job_config import apply_profile
+    from store import connect, db_path
+    from store.migrate import migrate
+
+    path = db_path(args.data_dir)
+    if not path.is_file():
+        raise UsageError(f"--profile: no database at {path} (set --data-dir or CALSVC_DATA_DIR)")
+    conn = connect(path)
+    try:
+        migrate(conn)
+        return apply_profile(conn, {}, {**cfg, "profile": args.profile})
+    except ApiError as e:
+        raise UsageError(f"--profile: {e.message.removeprefix('config.profile: ')}") from None
+    finally:
+        conn.close()
 
 
 def parse_gates(items: list[str]) -> dict[str, float]:

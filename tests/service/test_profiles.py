@@ -29,7 +29,8 @@ from tests.service.conftest import (
 NAME = "line-e2e"
 N_IMAGES = 6
 V1 = {"board": BOARD, "lensmodel": "LENSMODEL_OPENCV4", "subset": {"method": "none"},
-      "gates": {"mpe_px": 40.0, "coverage": 0.05}, "working_distance_m": 0.5}
+      "gates": {"mpe_px": 40.0, "coverage": 0.05}, "working_distance_m": 0.5,
+      "roi": {"kind": "circle", "radius_frac": 0.6}, "confidence": 0.9}
 V2 = {**V1, "gates": {"mpe_px": 30.0, "coverage": 0.06}}
 
 
@@ -64,9 +65,13 @@ def first(server: Server, datasets: Path, tmp_path_factory: pytest.TempPathFacto
     with server.client() as c:
         r = submit(c, image_files(left_images(datasets, N_IMAGES)), {"profile": NAME, "gates": {"mpe_px": 50.0}})
         assert r.status_code == 202, r.text
-        job = wait_done(c, r.json()["id"])
+        # an explicit roi replaces the profile's whole (never a mix of two kinds)
+        rect = submit(c, image_files(left_images(datasets, N_IMAGES)),
+                      {"profile": NAME, "roi": {"kind": "rect", "xywh_frac": [0.1, 0.1, 0.8, 0.8]}})
+        assert rect.status_code == 202, rect.text
+        job, rect_job = wait_done(c, r.json()["id"]), wait_done(c, rect.json()["id"])
     v2 = _create(server, tmp, V2, fmt="json")
-    return {"v1": v1, "v2": v2, "job": job, "tmp": tmp}
+    return {"v1": v1, "v2": v2, "job": job, "rect_job": rect_job, "tmp": tmp}
 
 
 def test_profile_recorded_in_result(first: dict) -> None:
@@ -80,9 +85,14 @@ def test_profile_recorded_in_result(first: dict) -> None:
     assert cfg["profile"] == f"{NAME}@1" and cfg["lensmodel"] == "LENSMODEL_OPENCV4"
     assert cfg["subset"]["method"] == "none" and cfg["working_distance_m"] == 0.5 and cfg["board"] == BOARD
     assert cfg["gates"] == {"mpe_px": 50.0, "coverage": 0.05}
+    assert cfg["roi"] == {"kind": "circle", "radius_frac": 0.6} and cfg["confidence"] == 0.9
     assert res["cameras"][0]["lensmodel"] == "LENSMODEL_OPENCV4"
     assert "subset" not in res  # the profile turned the search off
     assert job["config"] == cfg  # the job's stored config is the resolved one
+    rect = first["rect_job"]
+    assert rect["status"] == "succeeded", rect["error"]
+    assert rect["result"]["config"]["roi"] == {"kind": "rect", "xywh_frac": [0.1, 0.1, 0.8, 0.8]}
+    assert rect["result"]["profile"] == {"name": NAME, "version": 1}
 
 
 def test_edit_makes_new_version_old_job_unchanged(server: Server, first: dict, datasets: Path) -> None:
@@ -187,6 +197,11 @@ def test_admin_api_and_auth(server: Server) -> None:
     ({"name": "b5", "config": {"lensmodel": "LENSMODEL_OPENCV4"}}, "invalid_profile"),  # a profile needs a board
     ({"name": "b6", "config": {"board": BOARD, "lensmodel": "OPENCV_FISHEYE"}}, "invalid_profile"),
     ({"name": "b7", "config": []}, "invalid_request"),
+    ({"name": "b9", "config": {"board": BOARD, "roi": {"kind": "circle"}}}, "invalid_profile"),
+    ({"name": "b10", "config": {"board": BOARD, "roi": {"kind": "rect", "xywh_frac": [0.5, 0.5, 0.8, 0.8]}}},
+     "invalid_profile"),
+    ({"name": "b11", "config": {"board": BOARD, "confidence": "high"}}, "invalid_profile"),
+    ({"name": "b12", "config": {"board": BOARD, "gates": {"no_such_gate": 1.0}}}, "invalid_profile"),
     ({"name": "b8", "config": {"board": BOARD}, "extra": 1}, "invalid_request"),
 ])
 def test_bad_profile_422_nothing_stored(server: Server, body: dict, code: str) -> None:
@@ -202,6 +217,7 @@ def test_bad_profile_422_nothing_stored(server: Server, body: dict, code: str) -
     ({"profile": "bad name"}, "invalid_config"),
     ({"profile": 3, "board": BOARD}, "invalid_config"),
     ({"profile": NAME, "gates": {"mpe_px": "tight"}}, "invalid_config"),  # the merged config is validated
+    ({"profile": NAME, "roi": {"kind": "polygon", "points_px": [[0, 0], [5000, 0], [0, 400]]}}, "invalid_config"),
 ])
 def test_bad_profile_reference_422_nothing_stored(server: Server, first: dict, datasets: Path, config: dict,
                                                   code: str) -> None:
@@ -212,3 +228,21 @@ def test_bad_profile_reference_422_nothing_stored(server: Server, first: dict, d
         assert err["detail"]["name"] in (NAME, "no-such-profile")
         assert err["detail"]["versions"] == ([1, 2] if err["detail"]["name"] == NAME else [])
     assert _jobs(server) == before
+
+
+def test_calibrate_cli_with_profile(server: Server, first: dict, datasets: Path) -> None:
+    """`calsvc calibrate --profile NAME@1` resolves from the data dir as the
+    service does: the same resolved config and profile record as the job."""
+    images = [str(p) for p in left_images(datasets, N_IMAGES)]
+    out = subprocess.run([str(CALSVC), "calibrate", "--data-dir", str(server.data_dir), "--profile", f"{NAME}@1",
+                          "--gate", "mpe_px=50", "--json", "-q", *images], capture_output=True, text=True,
+                         timeout=300, cwd=server.data_dir.parent)
+    assert out.returncode == 0, out.stderr[-2000:]
+    doc = json.loads(out.stdout)
+    assert doc["profile"] == {"name": NAME, "version": 1}
+    job_cfg = first["job"]["result"]["config"]
+    assert {k: v for k, v in doc["config"].items() if k != "station"} == \
+        {k: v for k, v in job_cfg.items() if k != "station"}
+    missing = subprocess.run([str(CALSVC), "calibrate", "--data-dir", str(server.data_dir), "--profile", "nope",
+                              *images], capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2 and "unknown profile 'nope'" in missing.stderr
