@@ -4,7 +4,8 @@ Every route but ``/healthz`` (and the OpenAPI document / docs page, which
 hold no data) takes ``Authorization: Bearer TOKEN``. Keys are made with
 ``calsvc keys create`` (see :mod:`store.keys`: only sha256 digests are
 stored). Scopes: ``submit`` (POST a job, cancel it), ``read`` (jobs,
-results, models, reports), ``admin`` (every scope, every station).
+results, models, reports), ``admin`` (every scope, every station, and the
+acceptance profiles of ``/api/v1/profiles``).
 
 Answers:
 
