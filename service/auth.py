@@ -4,7 +4,8 @@ Every route but ``/healthz`` (and the OpenAPI document / docs page, which
 hold no data) takes ``Authorization: Bearer TOKEN``. Keys are made with
 ``calsvc keys create`` (see :mod:`store.keys`: only sha256 digests are
 stored). Scopes: ``submit`` (POST a job, cancel it), ``read`` (jobs,
-results, models, reports), ``admin`` (every scope, every station).
+results, models, reports), ``admin`` (every scope, every station, and the
+acceptance profiles of ``/api/v1/profiles``).
 
 Answers:
 
@@ -51,6 +52,7 @@ class Principal:
     key_id: str | None
     station: str | None
     scopes: frozenset[str]
+    profile: str | None = None  # the key's default acceptance profile (service.job_config)
 
     @property
     def admin(self) -> bool:
@@ -80,7 +82,7 @@ class Principal:
 
     @classmethod
     def of_key(cls, key: ApiKey) -> Principal:
-        return cls(key.id, key.station, key.scopes)
+        return cls(key.id, key.station, key.scopes, key.profile)
 
 
 ANONYMOUS_ADMIN = Principal(None, None, frozenset({"admin", "submit", "read"}))
