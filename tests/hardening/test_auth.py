@@ -93,7 +93,10 @@ def test_missing_scope_is_403(keyed_server: Server, jobs, datasets) -> None:
 
 def test_other_station_job_looks_like_no_job(keyed_server: Server, jobs) -> None:
     a_id, missing = jobs["a"]["id"], uuid.uuid4().hex
-    routes = [(m, p) for m, p in _routes(keyed_server) if "{" in p and m == "GET"]
+    # Profiles are not a station's records: a station key is refused them with 403
+    # missing_scope (tests/service/test_profiles.py), so they are not in this sweep.
+    routes = [(m, p) for m, p in _routes(keyed_server)
+              if "{" in p and m == "GET" and not p.startswith("/api/v1/profiles")]
     assert len(routes) >= 5
     with keyed_server.client("b") as b:
         for _, path in routes:
