@@ -30,11 +30,13 @@ extras=()
 [[ $want_test == 1 ]] && extras=(--extra test)
 "$PY" -m uv sync --quiet --python "$PY" "${extras[@]}"
 
-if [[ $want_test == 1 ]] && ! command -v chromium >/dev/null 2>&1; then
-  # Browser tests open the HTML report in Debian's headless Chromium.
+if [[ $want_test == 1 ]] && ! { command -v chromium && command -v chromedriver; } >/dev/null 2>&1; then
+  # Browser tests open the HTML report in Debian's headless Chromium and
+  # drive the web console through chromedriver (selenium).
   if [[ $(id -u) == 0 ]]; then
-    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null
   else
-    echo "bootstrap: chromium missing; install it (apt-get install chromium) for the browser tests" >&2
+    echo "bootstrap: chromium or chromedriver missing; install them (apt-get install chromium chromium-driver)" \
+         "for the browser tests" >&2
   fi
 fi

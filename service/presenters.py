@@ -5,6 +5,7 @@ import datetime as dt
 import sqlite3
 from typing import Any
 
+from store.figures import document_verdict
 from store.jobs import Job, job_inputs
 from store.results import get_result
 
@@ -30,19 +31,8 @@ def links(job: Job, cameras: list[int] | None = None) -> dict[str, Any]:
 
 
 def job_verdict(document: dict[str, Any] | None) -> str | None:
-    """"pass" / "fail" of a result document (a top-level verdict when there
-    is one, else every camera's quality verdict), None without verdicts."""
-    if not isinstance(document, dict):
-        return None
-    top = document.get("verdict")
-    if isinstance(top, dict) and isinstance(top.get("pass"), bool):
-        return "pass" if top["pass"] else "fail"
-    passes = [((c.get("quality") or {}).get("verdict") or {}).get("pass") for c in document.get("cameras") or []
-              if isinstance(c, dict)]
-    passes = [p for p in passes if isinstance(p, bool)]
-    if not passes:
-        return None
-    return "pass" if all(passes) else "fail"
+    """"pass" / "fail" of a result document (store.figures.document_verdict)."""
+    return document_verdict(document)
 
 
 def error_of(job: Job) -> dict[str, Any] | None:

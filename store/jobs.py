@@ -144,12 +144,13 @@ def get_job(conn: sqlite3.Connection, job_id: str) -> Job | None:
 
 def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_serial: str | None = None,
               limit: int = 50, cursor: str | None = None, statuses: list[str] | None = None,
-              since: float | None = None, until: float | None = None,
+              since: float | None = None, until: float | None = None, verdict: str | None = None,
               result_filter: Callable[[dict[str, Any]], bool] | None = None) -> tuple[list[Job], str | None]:
     """Jobs newest first, filtered; returns (page, next cursor or None).
     ``cursor`` is the opaque string a previous page returned (ValueError if
     malformed). statuses: any of these; since / until: created_at >= since
-    and < until (Unix seconds). result_filter: keep only succeeded jobs whose
+    and < until (Unix seconds); verdict: "pass" / "fail", the job verdict
+    of its figures rows (store.figures). result_filter: keep only succeeded jobs whose
     result document it accepts (applied here, page by page, so the cursor
     stays exact)."""
     where: list[str] = []
@@ -163,6 +164,9 @@ def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_se
     if statuses:
         where.append(f"status IN ({', '.join('?' * len(statuses))})")
         args += list(statuses)
+    if verdict is not None:
+        where.append("status = 'succeeded' AND id IN (SELECT job_id FROM camera_figures WHERE job_verdict = ?)")
+        args.append(verdict)
     if result_filter is not None:
         where.append("status = 'succeeded'")
     if since is not None:

@@ -5,10 +5,20 @@ from __future__ import annotations
 import re
 import sqlite3
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
+# Python steps run right after a migration's SQL, in its transaction, keyed
+# by the migration's name (not its number, which may change at merge)
+def _backfill_fleet(conn: sqlite3.Connection) -> None:
+    from store.figures import backfill_figures
+
+    backfill_figures(conn)
+
+
+AFTER_SQL: dict[str, Callable[[sqlite3.Connection], None]] = {"fleet": _backfill_fleet}
 _NAME = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
 
 
@@ -59,6 +69,8 @@ def migrate(conn: sqlite3.Connection, directory: Path = MIGRATIONS_DIR) -> list[
                 continue
             for stmt in _statements(sql):
                 conn.execute(stmt)
+            if mig.name in AFTER_SQL:
+                AFTER_SQL[mig.name](conn)
             conn.execute("INSERT INTO schema_migrations (version, name, applied_at) VALUES (?, ?, ?)",
                          (mig.version, mig.name, time.time()))
             conn.execute("COMMIT")

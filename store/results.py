@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from store.db import write_tx
+from store.figures import write_figures
 from store.jobs import OWNED_BY_CLAIM, Claim
 
 
@@ -71,6 +72,7 @@ def replace_result_set(conn: sqlite3.Connection, claim: Claim, result: ResultSet
         conn.execute("INSERT INTO result_models (job_id, camera, sha256) VALUES (?, ?, ?)", (claim.job_id, cam, sha))
     for pos, (name, html) in enumerate(result.sections):
         put_section(conn, claim.job_id, name, html, pos, now)
+    write_figures(conn, claim.job_id, result.document)
 
 
 def complete_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float | None = None) -> bool:

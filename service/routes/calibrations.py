@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 from service.auth import ReadKey, SubmitKey, check_station_claim, list_station, visible_job
 from service.deps import BlobsDep, ConnDep, SettingsDep
 from service.errors import ApiError, ErrorResponse, not_found
-from service.presenters import API, job_snapshot, job_summary, job_verdict, job_view
+from service.presenters import API, job_snapshot, job_summary, job_view
 from service.schemas import Accepted, Job, JobPage
 from service.schemas import Status as StatusValue
 from service.strict_query import STRICT_QUERY
@@ -132,11 +132,10 @@ def list_calibrations(
     station, nothing = list_station(principal, station)
     if nothing:
         return {"items": [], "next_cursor": None}
-    keep = None if verdict is None else (lambda doc: job_verdict(doc) == verdict)
     try:
         jobs, nxt = list_jobs(conn, station=station, camera_serial=serial or camera_serial, limit=limit,
                               cursor=cursor, statuses=list(status) if status else None, since=t_since,
-                              until=t_until, result_filter=keep)
+                              until=t_until, verdict=verdict)
     except ValueError as e:
         raise ApiError(422, "invalid_cursor", str(e)) from None
     done = [j.id for j in jobs if j.status == "succeeded"]

@@ -33,10 +33,18 @@ DECLARED = {
     "stereo_error_models": ["job_id", "calibration_id", "document", "created_at"],
     "calibration_versions": ["job_id", "root_id", "parent_id", "version", "reason", "created_at"],
     "profiles": ["name", "version", "config", "description", "created_by", "created_at"],
+    "camera_figures": ["job_id", "camera", "serial", "station", "mode", "created_at", "lensmodel", "width",
+                       "height", "fx", "fy", "cx", "cy", "rms_px", "mpe_px", "verdict", "job_verdict",
+                       "failing_gates", "baseline_m", "rotation_deg"],
+    "batches": ["id", "kind", "station", "request", "created_at"],
+    "batch_jobs": ["batch_id", "job_id", "position", "source_id", "label"],
+    "console_sessions": ["id", "key_id", "created_at", "expires_at", "ended_at"],
 }
 DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
                     "job_cameras_serial", "job_inputs_sha", "job_progress_job", "api_keys_station",
-                    "jobs_parent", "stereo_error_models_calibration"}
+                    "jobs_parent", "stereo_error_models_calibration", "camera_figures_serial",
+                    "camera_figures_station", "camera_figures_created", "camera_figures_job_verdict",
+                    "batches_created", "batch_jobs_position"}
 
 
 @pytest.fixture

@@ -1,0 +1,227 @@
+"""The fleet figures table (``camera_figures``): one row per camera of each
+succeeded calibration job, written with the result (same transaction) and
+backfilled for jobs that succeeded before the table existed. Fleet queries
+(camera history, line and station statistics, list filters on the verdict)
+read these rows and never parse result documents.
+
+Figures of one camera (:class:`CameraFigures`): lens model, imager size
+(px), fx, fy, cx, cy (px), RMS reprojection error (px), MPE (px), the
+camera's verdict and failing gates, and for a rig the baseline (m) and
+relative rotation angle (deg) (the same on both cameras' rows)."""
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class CameraFigures:
+    camera: int
+    lensmodel: str | None
+    width: int | None
+    height: int | None
+    fx: float | None
+    fy: float | None
+    cx: float | None
+    cy: float | None
+    rms_px: float | None
+    mpe_px: float | None
+    verdict: str | None  # "pass" | "fail" | None (no verdict in the document)
+    failing_gates: tuple[str, ...]
+    baseline_m: float | None = None
+    rotation_deg: float | None = None
+
+
+def _num(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return None
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def _verdict(quality: dict[str, Any]) -> tuple[str | None, tuple[str, ...]]:
+    v = quality.get("verdict")
+    if not isinstance(v, dict) or not isinstance(v.get("pass"), bool):
+        return None, ()
+    failing = [g.get("name") for g in v.get("gates") or []
+               if isinstance(g, dict) and g.get("pass") is False and g.get("applicable", True) is not False]
+    failing += [r.get("code") for r in v.get("reasons") or [] if isinstance(r, dict)]
+    return ("pass" if v["pass"] else "fail"), tuple(str(x) for x in failing if x)
+
+
+def document_verdict(document: dict[str, Any] | None) -> str | None:
+    """"pass" / "fail" of a whole result document: a top-level verdict when
+    there is one, else every camera's quality verdict; None without verdicts."""
+    if not isinstance(document, dict):
+        return None
+    top = document.get("verdict")
+    if isinstance(top, dict) and isinstance(top.get("pass"), bool):
+        return "pass" if top["pass"] else "fail"
+    passes = [((c.get("quality") or {}).get("verdict") or {}).get("pass") for c in document.get("cameras") or []
+              if isinstance(c, dict)]
+    passes = [p for p in passes if isinstance(p, bool)]
+    if not passes:
+        return None
+    return "pass" if all(passes) else "fail"
+
+
+def _dict(v: Any) -> dict[str, Any]:
+    return v if isinstance(v, dict) else {}
+
+
+def _list(v: Any) -> list[Any]:
+    return v if isinstance(v, list) else []
+
+
+def camera_figures(document: dict[str, Any]) -> list[CameraFigures]:
+    """The figures of each camera of ``document`` (a result document of
+    calib.pipeline), in camera order; [] when it holds no cameras."""
+    stereo = _dict(document.get("stereo"))
+    baseline = _num(stereo.get("baseline_m"))
+    rotation = _num(stereo.get("rotation_angle_deg"))
+    out = []
+    for i, cam in enumerate(document.get("cameras") or []):
+        if not isinstance(cam, dict):
+            continue
+        intr = _list(cam.get("intrinsics"))
+        fx, fy, cx, cy = ([_num(x) for x in intr[:4]] + [None] * 4)[:4]
+        size = _list(cam.get("imagersize"))
+        w, h = (int(size[0]), int(size[1])) if len(size) == 2 and all(isinstance(s, int) for s in size) else (None, None)
+        quality = _dict(cam.get("quality"))
+        verdict, failing = _verdict(quality)
+        out.append(CameraFigures(
+            camera=i, lensmodel=cam.get("lensmodel") if isinstance(cam.get("lensmodel"), str) else None,
+            width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy, rms_px=_num(cam.get("rms_px")),
+            mpe_px=_num(quality.get("mpe_px")), verdict=verdict, failing_gates=failing,
+            baseline_m=baseline, rotation_deg=rotation))
+    return out
+
+
+COLUMNS = ("job_id", "camera", "serial", "station", "mode", "created_at", "lensmodel", "width", "height",
+           "fx", "fy", "cx", "cy", "rms_px", "mpe_px", "verdict", "job_verdict", "failing_gates",
+           "baseline_m", "rotation_deg")
+
+# job kinds whose result is a calibration version of its cameras
+CALIBRATION_KINDS = ("calibration", "selfcal")
+
+
+def write_figures(conn: sqlite3.Connection, job_id: str, document: dict[str, Any]) -> int:
+    """Inside the caller's write transaction: replace the figures rows of
+    ``job_id`` from its result ``document``. Returns the rows written."""
+    job = conn.execute("SELECT station, mode, created_at, kind FROM jobs WHERE id = ?", (job_id,)).fetchone()
+    conn.execute("DELETE FROM camera_figures WHERE job_id = ?", (job_id,))
+    if job is None or job["kind"] not in CALIBRATION_KINDS:
+        return 0
+    serials = {int(r[0]): r[1] for r in conn.execute("SELECT camera, serial FROM job_cameras WHERE job_id = ?",
+                                                    (job_id,))}
+    verdict = document_verdict(document)
+    n = 0
+    for f in camera_figures(document):
+        conn.execute(
+            f"INSERT INTO camera_figures ({', '.join(COLUMNS)}) VALUES ({', '.join('?' * len(COLUMNS))})",
+            (job_id, f.camera, serials.get(f.camera), job["station"], job["mode"], job["created_at"], f.lensmodel,
+             f.width, f.height, f.fx, f.fy, f.cx, f.cy, f.rms_px, f.mpe_px, f.verdict, verdict,
+             ",".join(f.failing_gates), f.baseline_m, f.rotation_deg))
+        n += 1
+    return n
+
+
+def backfill_figures(conn: sqlite3.Connection) -> int:
+    """Inside the caller's write transaction: figures rows for every
+    succeeded job with a result and no rows yet. Returns the jobs filled."""
+    rows = conn.execute(
+        "SELECT r.job_id, r.document FROM results r JOIN jobs j ON j.id = r.job_id WHERE j.status = 'succeeded'"
+        " AND NOT EXISTS (SELECT 1 FROM camera_figures f WHERE f.job_id = r.job_id)").fetchall()
+    for r in rows:
+        write_figures(conn, r["job_id"], json.loads(r["document"]))
+    return len(rows)
+
+
+@dataclass(frozen=True)
+class FigureRow:
+    job_id: str
+    camera: int
+    serial: str | None
+    station: str | None
+    mode: str
+    created_at: float
+    lensmodel: str | None
+    width: int | None
+    height: int | None
+    fx: float | None
+    fy: float | None
+    cx: float | None
+    cy: float | None
+    rms_px: float | None
+    mpe_px: float | None
+    verdict: str | None
+    job_verdict: str | None
+    failing_gates: str
+    baseline_m: float | None
+    rotation_deg: float | None
+
+    @property
+    def failing(self) -> list[str]:
+        return [g for g in self.failing_gates.split(",") if g]
+
+
+def _rows(cur: sqlite3.Cursor) -> list[FigureRow]:
+    return [FigureRow(**{k: r[k] for k in COLUMNS}) for r in cur.fetchall()]
+
+
+def serial_history(conn: sqlite3.Connection, serial: str, station: str | None = None) -> list[FigureRow]:
+    """Every figures row of camera ``serial`` (a rig's serial names one of
+    its cameras), newest first; only ``station``'s when given."""
+    sql = f"SELECT {', '.join(COLUMNS)} FROM camera_figures WHERE serial = ?"
+    args: list[Any] = [serial]
+    if station is not None:
+        sql += " AND station = ?"
+        args.append(station)
+    return _rows(conn.execute(sql + " ORDER BY created_at DESC, job_id DESC, camera", args))
+
+
+def job_figures(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, list[FigureRow]]:
+    """job id -> its figures rows in camera order."""
+    out: dict[str, list[FigureRow]] = {}
+    for i in range(0, len(job_ids), 500):
+        chunk = job_ids[i:i + 500]
+        cur = conn.execute(f"SELECT {', '.join(COLUMNS)} FROM camera_figures WHERE job_id IN"
+                           f" ({', '.join('?' * len(chunk))}) ORDER BY job_id, camera", chunk)
+        for r in _rows(cur):
+            out.setdefault(r.job_id, []).append(r)
+    return out
+
+
+FLEET_COLUMNS = ("job_id", "camera", "serial", "station", "created_at", "verdict", "failing_gates",
+                 "fx", "fy", "cx", "cy", "rms_px", "mpe_px")
+
+
+def fleet_rows(conn: sqlite3.Connection, *, station: str | None = None, since: float | None = None,
+               until: float | None = None, lensmodel: str | None = None,
+               imagersize: tuple[int, int] | None = None) -> list[tuple[Any, ...]]:
+    """Plain tuples (FLEET_COLUMNS order) of the figures rows matching the
+    filters, oldest first: the input of the group statistics."""
+    where: list[str] = []
+    args: list[Any] = []
+    for col, val in (("station", station), ("lensmodel", lensmodel)):
+        if val is not None:
+            where.append(f"{col} = ?")
+            args.append(val)
+    if imagersize is not None:
+        where += ["width = ?", "height = ?"]
+        args += list(imagersize)
+    if since is not None:
+        where.append("created_at >= ?")
+        args.append(since)
+    if until is not None:
+        where.append("created_at < ?")
+        args.append(until)
+    sql = f"SELECT {', '.join(FLEET_COLUMNS)} FROM camera_figures"
+    if where:
+        sql += " WHERE " + " AND ".join(where)
+    cur = conn.execute(sql + " ORDER BY created_at", args)
+    cur.row_factory = None  # plain tuples: ~3x faster than sqlite3.Row here
+    return cur.fetchall()
