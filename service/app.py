@@ -14,6 +14,7 @@ from service.errors import install_error_handlers
 from service.routes import (
     calibrations,
     docs,
+    fleet,
     followups,
     health,
     models,
@@ -60,6 +61,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(stereo_exports.router)
     app.include_router(followups.router)
     app.include_router(profiles.router)
+    app.include_router(fleet.router)
     return app
 
 

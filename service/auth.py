@@ -4,7 +4,9 @@ Every route but ``/healthz`` (and the OpenAPI document / docs page, which
 hold no data) takes ``Authorization: Bearer TOKEN``. Keys are made with
 ``calsvc keys create`` (see :mod:`store.keys`: only sha256 digests are
 stored). Scopes: ``submit`` (POST a job, cancel it), ``read`` (jobs,
-results, models, reports), ``admin`` (every scope, every station, and the
+results, models, reports), ``fleet`` (what ``read`` and ``submit`` allow
+extends to every station: fleet statistics, every camera's history, batch
+re-runs across stations), ``admin`` (every scope, every station, and the
 acceptance profiles of ``/api/v1/profiles``).
 
 Answers:
@@ -61,8 +63,18 @@ class Principal:
     def has(self, scope: str) -> bool:
         return self.admin or scope in self.scopes
 
+    @property
+    def all_stations(self) -> bool:
+        """Sees every station's jobs: an admin or a ``fleet`` key."""
+        return self.admin or "fleet" in self.scopes
+
+    @property
+    def station_filter(self) -> str | None:
+        """The station a query must be restricted to (None: every station)."""
+        return None if self.all_stations else self.station
+
     def can_see(self, job: Job) -> bool:
-        return self.admin or (self.station is not None and job.station == self.station)
+        return self.all_stations or (self.station is not None and job.station == self.station)
 
     @property
     def idempotency_scope(self) -> str:
@@ -85,7 +97,7 @@ class Principal:
         return cls(key.id, key.station, key.scopes, key.profile)
 
 
-ANONYMOUS_ADMIN = Principal(None, None, frozenset({"admin", "submit", "read"}))
+ANONYMOUS_ADMIN = Principal(None, None, frozenset({"admin", "submit", "read", "fleet"}))
 
 
 def unauthorized(message: str) -> ApiError:
@@ -166,7 +178,7 @@ def list_station(principal: Principal, requested: str | None) -> tuple[str | Non
     """(station filter to apply, whether the page is empty by construction):
     admin filters as asked; a station key always sees only its own jobs, and
     asking for another station's gives an empty page (not an error)."""
-    if principal.admin:
+    if principal.all_stations:
         return requested, False
     if requested is not None and requested != principal.station:
         return principal.station, True

@@ -31,7 +31,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     c = ksub.add_parser("create", help="create a key; prints the token once, alone on the last line")
     data_dir(c)
     c.add_argument("--station", default=None, help="station the key acts for (required unless --scope admin)")
-    c.add_argument("--scope", default="submit,read", help="comma-separated: submit, read, admin (default submit,read)")
+    c.add_argument("--scope", default="submit,read",
+                   help="comma-separated: submit, read, fleet (every station's calibrations), admin "
+                   "(default submit,read)")
     c.add_argument("--label", default="", help="free text shown by `keys list`")
     c.add_argument("--profile", default=None, help="default acceptance profile of the key's jobs: NAME (its newest "
                    "version when a job is submitted) or NAME@VERSION; it must exist")

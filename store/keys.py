@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from store.db import write_tx
 
-SCOPES = ("submit", "read", "admin")
+SCOPES = ("submit", "read", "fleet", "admin")  # fleet: read every station (fleet console, statistics)
 
 
 @dataclass(frozen=True)

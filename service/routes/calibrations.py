@@ -89,7 +89,7 @@ async def create_calibration(
                         headers={"Location": f"{API}/{job.id}"})
 
 
-def _time_param(name: str, value: str | None) -> float | None:
+def time_param(name: str, value: str | None) -> float | None:
     """ISO 8601 (a bare date or a time without zone is UTC) or Unix seconds -> Unix seconds."""
     if value is None:
         return None
@@ -128,7 +128,7 @@ def list_calibrations(
     if serial is not None and camera_serial is not None and serial != camera_serial:
         raise ApiError(422, "invalid_request", "serial and camera_serial name the same filter; give one",
                        {"serial": serial, "camera_serial": camera_serial})
-    t_since, t_until = _time_param("since", since), _time_param("until", until)
+    t_since, t_until = time_param("since", since), time_param("until", until)
     station, nothing = list_station(principal, station)
     if nothing:
         return {"items": [], "next_cursor": None}

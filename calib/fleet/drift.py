@@ -1,0 +1,152 @@
+"""Drift between two calibrations of one camera (or rig).
+
+For each camera: ``mrcal.projection_diff`` of the two models on a grid over
+the imager (the implied rotation/translation between them fitted with the
+models' uncertainties, as mrcal recommends), evaluated at the working
+distance, and the two models' projection uncertainties at the same grid
+points (``mrcal.projection_uncertainty``, worst-direction 1-sigma px). The
+comparison mrcal's documentation recommends: a difference is real only
+where it is larger than the two calibrations' combined uncertainty
+``sqrt(sigma_0^2 + sigma_1^2)``. ``significant`` is true when the median,
+over the region of interest, of ``difference / combined uncertainty``
+exceeds ``SIGNIFICANCE_RATIO`` (1.0: the typical difference is larger than
+the typical noise of the two solves).
+
+Region of interest: ``roi_mask`` (the inscribed disc of the imager, centre
+of the image, radius min(W, H) / 2, unless the caller passes another mask).
+For rigs also the change of the extrinsics between the two versions:
+baseline (mm) and relative rotation (deg).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+SIGNIFICANCE_RATIO = 1.0
+# grid points across the imager (mrcal's default is 60): the uncertainty-weighted
+# fit costs ~1 ms of CPU per grid point; 16 keeps a drift under 0.5 s
+GRID_WIDTH = 16
+
+
+@dataclass
+class CameraDrift:
+    """Figures in px; ``difference`` / ``uncertainty`` (gh, gw) grids at
+    ``grid_px`` (gh, gw, 2) pixel positions of the first model."""
+
+    median_px: float
+    p95_px: float
+    max_px: float
+    uncertainty_median_px: float | None
+    ratio_median: float | None
+    significant: bool
+    distance_m: float | None
+    difference: np.ndarray
+    uncertainty: np.ndarray | None
+    grid_px: np.ndarray
+    roi: np.ndarray
+
+    def document(self) -> dict[str, Any]:
+        return {"median_px": self.median_px, "p95_px": self.p95_px, "max_px": self.max_px,
+                "combined_uncertainty_median_px": self.uncertainty_median_px, "ratio_median": self.ratio_median,
+                "significance_ratio": SIGNIFICANCE_RATIO, "significant": self.significant,
+                "distance_m": self.distance_m, "roi": "inscribed disc of the imager",
+                "grid_points_in_roi": int(self.roi.sum())}
+
+
+def roi_mask(grid_px: np.ndarray, imagersize: tuple[int, int]) -> np.ndarray:
+    """(gh, gw) bool: grid points inside the imager's inscribed disc."""
+    w, h = imagersize
+    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    return np.linalg.norm(grid_px - centre, axis=-1) <= min(w, h) / 2.0
+
+
+def _uncertainty(model: Any, points: np.ndarray, at_infinity: bool) -> np.ndarray | None:
+    import mrcal
+
+    if model.optimization_inputs() is None:
+        return None
+    try:
+        return mrcal.projection_uncertainty(points, model=model, atinfinity=at_infinity,
+                                            what="worstdirection-stdev")
+    except Exception:  # noqa: BLE001 - a model whose uncertainty cannot be computed: compare without it
+        return None
+
+
+def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width: int = GRID_WIDTH) -> CameraDrift:
+    """Drift of one camera from ``model0`` to ``model1`` (mrcal.cameramodel
+    of the same imager size) at ``distance_m`` (None: at infinity)."""
+    import mrcal
+
+    w, h = (int(x) for x in model0.imagersize())
+    if tuple(int(x) for x in model1.imagersize()) != (w, h):
+        raise ValueError(f"the two calibrations have different imager sizes: {model0.imagersize()} vs "
+                         f"{model1.imagersize()}")
+    both = model0.optimization_inputs() is not None and model1.optimization_inputs() is not None
+    difflen, _diff, q0, rt10 = mrcal.projection_diff([model0, model1], gridn_width=grid_width,
+                                                     distance=distance_m, use_uncertainties=both)
+    roi = roi_mask(q0, (w, h)) & np.isfinite(difflen)
+    d = difflen[roi]
+    v0 = mrcal.unproject(q0, *model0.intrinsics(), normalize=True)
+    if distance_m is not None:
+        v0 = v0 * distance_m
+        v1 = mrcal.transform_point_Rt(rt10, v0)
+    else:
+        v1 = mrcal.rotate_point_R(rt10[:3, :], v0)
+    # uncertainties at the ROI points only (the costly part)
+    s0, s1 = _uncertainty(model0, v0[roi], distance_m is None), _uncertainty(model1, v1[roi], distance_m is None)
+    unc = None
+    unc_med = ratio = None
+    significant = False
+    if s0 is not None and s1 is not None and d.size:
+        u = np.sqrt(s0 ** 2 + s1 ** 2)
+        unc = np.full(difflen.shape, np.nan)
+        unc[roi] = u
+        unc_med = float(np.median(u))
+        ratio = float(np.median(d / np.maximum(u, 1e-9)))
+        significant = ratio > SIGNIFICANCE_RATIO
+    return CameraDrift(median_px=float(np.median(d)) if d.size else float("nan"),
+                       p95_px=float(np.percentile(d, 95)) if d.size else float("nan"),
+                       max_px=float(np.max(d)) if d.size else float("nan"),
+                       uncertainty_median_px=unc_med, ratio_median=ratio, significant=significant,
+                       distance_m=distance_m, difference=difflen, uncertainty=unc, grid_px=q0, roi=roi)
+
+
+def rig_change(rt_a: list[float] | None, rt_b: list[float] | None) -> dict[str, float] | None:
+    """Change of a rig's extrinsics (rt_cam1_cam0: r rad, t m) from a to b:
+    baseline change (mm, |t_b| - |t_a|), translation change (mm, |t_b - t_a|)
+    and relative rotation (deg, angle of R_a^T R_b)."""
+    import mrcal
+
+    if rt_a is None or rt_b is None or len(rt_a) != 6 or len(rt_b) != 6:
+        return None
+    a, b = np.asarray(rt_a, float), np.asarray(rt_b, float)
+    ra, rb = mrcal.R_from_r(a[:3]), mrcal.R_from_r(b[:3])
+    rel = mrcal.r_from_R(ra.T @ rb)
+    return {"baseline_change_mm": float((np.linalg.norm(b[3:]) - np.linalg.norm(a[3:])) * 1000.0),
+            "translation_change_mm": float(np.linalg.norm(b[3:] - a[3:]) * 1000.0),
+            "rotation_change_deg": float(np.degrees(np.linalg.norm(rel)))}
+
+
+def difference_map_png(drift: CameraDrift, scale_px: float | None = None, width: int = 480) -> bytes:
+    """A colour PNG of the difference grid (turbo colour map, 0 .. scale_px
+    px, default the p95 over the ROI or 1 px), the ROI outlined, and the
+    scale written on it."""
+    import cv2
+
+    d = np.nan_to_num(drift.difference, nan=0.0)
+    top = scale_px or (drift.p95_px if np.isfinite(drift.p95_px) and drift.p95_px > 0 else 1.0)
+    gh, gw = d.shape
+    height = max(1, int(round(width * gh / gw)))
+    img = cv2.resize(np.clip(d / top, 0, 1).astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
+    rgb = cv2.applyColorMap((img * 255).astype(np.uint8), cv2.COLORMAP_TURBO)
+    roi = cv2.resize(drift.roi.astype(np.uint8) * 255, (width, height), interpolation=cv2.INTER_NEAREST)
+    contours, _ = cv2.findContours(roi, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(rgb, contours, -1, (255, 255, 255), 1)
+    label = f"0 .. {top:.3g} px   median {drift.median_px:.3g}  max {drift.max_px:.3g}"
+    cv2.putText(rgb, label, (6, height - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+    ok, buf = cv2.imencode(".png", rgb)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
