@@ -10,8 +10,10 @@ from contextlib import asynccontextmanager
 import anyio
 from fastapi import FastAPI
 
+from service.console.pages import router as console_router
 from service.errors import install_error_handlers
 from service.routes import (
+    batches,
     calibrations,
     docs,
     fleet,
@@ -62,6 +64,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(followups.router)
     app.include_router(profiles.router)
     app.include_router(fleet.router)
+    app.include_router(batches.router)
+    app.include_router(console_router)
     return app
 
 

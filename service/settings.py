@@ -35,6 +35,9 @@ class Settings(BaseSettings):
                                        "(`on`); `off` only for a local demo or development.")
     report_link_seconds: float = Field(3600.0, gt=0, le=30 * 86400,
                                        description="Lifetime of a signed report link (report-link route).")
+    console_session_seconds: float = Field(8 * 3600.0, gt=0, le=30 * 86400,
+                                           description="Lifetime of a web console sign-in (its cookie and "
+                                           "server-side session).")
 
     @property
     def db_file(self) -> Path:

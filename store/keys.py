@@ -104,3 +104,9 @@ def _key(row: sqlite3.Row) -> ApiKey:
     return ApiKey(id=row["id"], station=row["station"], scopes=frozenset(row["scopes"].split(",")),
                   label=row["label"], created_at=row["created_at"], revoked_at=row["revoked_at"],
                   profile=row["profile"])
+
+
+def get_key(conn: sqlite3.Connection, key_id: str) -> ApiKey | None:
+    """The live (not revoked) key with id ``key_id``, or None."""
+    row = conn.execute("SELECT * FROM api_keys WHERE id = ?", (key_id,)).fetchone()
+    return None if row is None or row["revoked_at"] is not None else _key(row)
