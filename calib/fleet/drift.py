@@ -9,8 +9,12 @@ comparison mrcal's documentation recommends: a difference is real only
 where it is larger than the two calibrations' combined uncertainty
 ``sqrt(sigma_0^2 + sigma_1^2)``. ``significant`` is true when the median,
 over the region of interest, of ``difference / combined uncertainty``
-exceeds ``SIGNIFICANCE_RATIO`` (1.0: the typical difference is larger than
-the typical noise of the two solves).
+exceeds ``SIGNIFICANCE_RATIO`` = 2 (the typical difference is beyond two
+combined standard deviations, about the 95 % level of a Gaussian). On the
+opencv_samples_stereo_9x6 left camera, 13 views vs 7 of them gives a
+ratio of 1.4 and the right camera under the same serial 8 (at the 0.34 m
+board distance); 1.0 would call the first significant, the uncertainty
+of a 7-view solve being underestimated.
 
 Region of interest: ``roi_mask`` (the inscribed disc of the imager, centre
 of the image, radius min(W, H) / 2, unless the caller passes another mask).
@@ -24,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-SIGNIFICANCE_RATIO = 1.0
+SIGNIFICANCE_RATIO = 2.0
 # grid points across the imager (mrcal's default is 60): the uncertainty-weighted
 # fit costs ~1 ms of CPU per grid point; 16 keeps a drift under 0.5 s
 GRID_WIDTH = 16
