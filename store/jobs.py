@@ -122,6 +122,22 @@ def create_job(conn: sqlite3.Connection, job: NewJob, now: float | None = None) 
     return job_id, True
 
 
+def create_jobs(conn: sqlite3.Connection, jobs: list[tuple[NewJob, float]]) -> list[str]:
+    """Bulk import: insert (job, creation time) pairs without idempotency
+    keys in ONE transaction; their ids in order."""
+    ids = []
+    with write_tx(conn):
+        for job, now in jobs:
+            job_id = new_job_id()
+            conn.execute(
+                "INSERT INTO jobs (id, status, mode, input_kind, config, station, idempotency_scope,"
+                " max_attempts, created_at, updated_at) VALUES (?, 'queued', ?, ?, ?, ?, '', ?, ?, ?)",
+                (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station, job.max_attempts, now, now))
+            insert_inputs(conn, job_id, job.inputs, job.camera_serials, now)
+            ids.append(job_id)
+    return ids
+
+
 def insert_inputs(conn: sqlite3.Connection, job_id: str, inputs: list[NewInput], camera_serials: list[str],
                   now: float) -> None:
     """Inside the caller's write transaction: a new job's input rows (and

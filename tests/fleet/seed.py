@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from store.db import write_tx
-from store.jobs import Claim, NewJob, create_job
+from store.jobs import Claim, NewJob, create_jobs
 from store.results import ResultSet, replace_result_set
 
 GATES = ("mpe_px", "coverage", "uncertainty_px_at_working_distance")
@@ -43,10 +43,9 @@ def seed_versions(conn: sqlite3.Connection, versions: list[Version], rng: np.ran
     ids: list[str] = []
     for i in range(0, len(versions), batch):
         chunk = versions[i:i + batch]
-        for v in chunk:
-            jid, _ = create_job(conn, NewJob(mode="mono", input_kind="images", config={"board": "chessboard:9x6:0.025"},
-                                             inputs=[], station=v.station, camera_serials=[v.serial]), now=v.t)
-            ids.append(jid)
+        ids += create_jobs(conn, [(NewJob(mode="mono", input_kind="images", config={"board": "chessboard:9x6:0.025"},
+                                          inputs=[], station=v.station, camera_serials=[v.serial]), v.t)
+                                   for v in chunk])
         with write_tx(conn):
             for jid, v in zip(ids[i:], chunk, strict=True):
                 conn.execute("UPDATE jobs SET status = 'succeeded', attempts = 1, worker_id = 'seed',"

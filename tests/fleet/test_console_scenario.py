@@ -93,7 +93,7 @@ def test_history_and_drift_api(scenario) -> None:
 
 def test_console_camera_page_shows_all_three(scenario) -> None:
     srv, ids, keys = scenario
-    with httpx.Client(base_url=srv.url, timeout=120) as c:
+    with httpx.Client(base_url=srv.url, timeout=120, follow_redirects=True) as c:
         r = c.get("/")
         assert r.status_code == 200 and r.headers["content-type"].startswith("text/html") and 'name="api_key"' in r.text
         r = c.post("/signin", data={"api_key": keys["station"]})
