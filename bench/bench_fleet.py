@@ -80,7 +80,9 @@ def real_versions(data: Path) -> list[str]:
     conn, blobs = open_data_dir(data)
     ids = []
     for views in (left, left[::2], right):
-        cfg = CalibrationConfig(board="chessboard:9x6:0.025", camera_serials=["REAL-1"])
+        # no subset search: the drift only needs the models, and the search is most of the solve time
+        cfg = CalibrationConfig.model_validate({"board": "chessboard:9x6:0.025", "camera_serials": ["REAL-1"],
+                                                "subset": {"method": "none"}})
         images = [ImageInput(p.name, p.read_bytes()) for p in views]
         inputs = [NewInput(0, i, "image", im.name, blobs.put_bytes(im.data), len(im.data), 640, 480)
                   for i, im in enumerate(images)]

@@ -65,13 +65,16 @@ def job_view(conn: sqlite3.Connection, job: Job) -> dict[str, Any]:
     }
 
 
-def job_summary(job: Job, cameras: list[int] | None = None, document: dict[str, Any] | None = None) -> dict[str, Any]:
+def job_summary(job: Job, cameras: list[int] | None = None, document: dict[str, Any] | None = None,
+                verdict: str | None = None) -> dict[str, Any]:
     """A list item: ``cameras`` with model files and the result ``document``
-    of a succeeded job give its model links and verdict."""
+    of a succeeded job (or its ``verdict`` from the figures table) give its
+    model links and verdict."""
     return {"id": job.id, "status": job.status, "mode": job.mode, "kind": job.kind, "station": job.station,
             "camera_serials": job.camera_serials, "attempts": job.attempts,
             "created_at": iso(job.created_at), "updated_at": iso(job.updated_at),
-            "finished_at": iso(job.finished_at), "verdict": job_verdict(document),
+            "finished_at": iso(job.finished_at),
+            "verdict": job_verdict(document) if document is not None else verdict,
             "error": error_of(job), "links": links(job, cameras)}
 
 

@@ -181,7 +181,9 @@ def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_se
         where.append(f"status IN ({', '.join('?' * len(statuses))})")
         args += list(statuses)
     if verdict is not None:
-        where.append("status = 'succeeded' AND id IN (SELECT job_id FROM camera_figures WHERE job_verdict = ?)")
+        # correlated EXISTS on the figures primary key: the newest-first scan stops at the page size
+        where.append("status = 'succeeded' AND EXISTS (SELECT 1 FROM camera_figures f WHERE f.job_id = jobs.id"
+                     " AND f.job_verdict = ?)")
         args.append(verdict)
     if result_filter is not None:
         where.append("status = 'succeeded'")

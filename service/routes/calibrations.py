@@ -22,8 +22,9 @@ from service.strict_query import STRICT_QUERY
 from service.submit import FILE_FIELDS, TEXT_FIELDS, submit
 from service.upload import receive_multipart
 from store import connect
+from store.figures import job_figures
 from store.jobs import Job as JobRow
-from store.jobs import cancel_job, get_job, list_jobs, result_documents, result_model_cameras
+from store.jobs import cancel_job, get_job, list_jobs, result_model_cameras
 
 router = APIRouter(prefix=API, tags=["calibrations"], dependencies=[STRICT_QUERY])
 
@@ -139,8 +140,9 @@ def list_calibrations(
     except ValueError as e:
         raise ApiError(422, "invalid_cursor", str(e)) from None
     done = [j.id for j in jobs if j.status == "succeeded"]
-    cams, docs = result_model_cameras(conn, done), result_documents(conn, done)
-    return {"items": [job_summary(j, cams.get(j.id), docs.get(j.id)) for j in jobs], "next_cursor": nxt}
+    cams, figs = result_model_cameras(conn, done), job_figures(conn, done)  # figures: no result JSON parsed
+    return {"items": [job_summary(j, cams.get(j.id), verdict=figs[j.id][0].job_verdict if j.id in figs else None)
+                      for j in jobs], "next_cursor": nxt}
 
 
 @router.get("/{job_id}", response_model=Job, responses=_ERRORS, summary="A job: status, progress, result")
