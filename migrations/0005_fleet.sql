@@ -6,6 +6,7 @@
 -- store.figures.backfill_figures when the migration is applied.
 
 CREATE TABLE camera_figures (
+    id             INTEGER PRIMARY KEY AUTOINCREMENT,  -- compact row key: statistics fetch it, not job_id
     job_id         TEXT NOT NULL REFERENCES jobs (id) ON DELETE CASCADE,
     camera         INTEGER NOT NULL CHECK (camera >= 0),
     serial         TEXT,                 -- config.camera_serials[camera], NULL when none was given
@@ -26,7 +27,7 @@ CREATE TABLE camera_figures (
     failing_gates  TEXT NOT NULL DEFAULT '',  -- comma-separated gate names / reason codes
     baseline_m     REAL,                 -- rigs: |t| of rt_cam1_cam0
     rotation_deg   REAL,                 -- rigs: relative rotation angle
-    PRIMARY KEY (job_id, camera)
+    UNIQUE (job_id, camera)
 );
 CREATE INDEX camera_figures_serial ON camera_figures (serial, created_at);
 CREATE INDEX camera_figures_station ON camera_figures (station, created_at);

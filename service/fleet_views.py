@@ -19,7 +19,7 @@ from service.auth import Principal
 from service.errors import ApiError, not_found
 from service.presenters import API, iso
 from store.blobs import BlobStore
-from store.figures import FigureRow, fleet_rows, job_figures
+from store.figures import FigureRow, figure_ids, fleet_rows, job_figures
 from store.results import get_result
 
 CAMERAS = "/api/v1/cameras"
@@ -192,18 +192,19 @@ def fleet_stats(conn: sqlite3.Connection, principal: Principal, *, station: str 
     else:
         rows = fleet_rows(conn, station=only or station, since=since, until=until, lensmodel=lensmodel,
                           imagersize=imagersize)
-    # FLEET_COLUMNS: job_id, camera, serial, station, created_at, verdict, failing_gates, fx..mpe_px
+    # FLEET_COLUMNS: id, station, created_at, verdict, failing_gates, fx..mpe_px
     if group_by == "day":
-        keys = [_day(r[4]) for r in rows]
+        keys = [_day(r[2]) for r in rows]
     else:
-        keys = [r[3] if r[3] is not None else "" for r in rows]
-    values = np.array([r[7:13] for r in rows], dtype=float) if rows else np.zeros((0, len(FIGURES)))
-    groups = group_stats(keys, values, [r[5] for r in rows], [r[6] for r in rows],
-                         [r[:5] for r in rows], z_limit)
+        keys = [r[1] if r[1] is not None else "" for r in rows]
+    values = np.array([r[5:11] for r in rows], dtype=float) if rows else np.zeros((0, len(FIGURES)))
+    groups = group_stats(keys, values, [r[3] for r in rows], [r[4] for r in rows],
+                         [(r[0],) for r in rows], z_limit)
+    who = figure_ids(conn, [o["ids"][0] for g in groups for o in g.outliers])
     outliers = []
     for g in groups:
         for o in g.outliers:
-            job_id, camera, serial, st, t = o["ids"]
+            job_id, camera, serial, st, t = who[o["ids"][0]]
             outliers.append({"job_id": job_id, "camera": camera, "serial": serial, "station": st,
                              "created_at": iso(t), "group": g.key, "max_abs_z": o["max_abs_z"],
                              "figures": o["figures"],

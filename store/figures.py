@@ -195,15 +195,16 @@ def job_figures(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, list[
     return out
 
 
-FLEET_COLUMNS = ("job_id", "camera", "serial", "station", "created_at", "verdict", "failing_gates",
-                 "fx", "fy", "cx", "cy", "rms_px", "mpe_px")
+FLEET_COLUMNS = ("id", "station", "created_at", "verdict", "failing_gates", "fx", "fy", "cx", "cy", "rms_px", "mpe_px")
 
 
 def fleet_rows(conn: sqlite3.Connection, *, station: str | None = None, since: float | None = None,
                until: float | None = None, lensmodel: str | None = None,
                imagersize: tuple[int, int] | None = None) -> list[tuple[Any, ...]]:
     """Plain tuples (FLEET_COLUMNS order) of the figures rows matching the
-    filters, oldest first: the input of the group statistics."""
+    filters (no order): the input of the group statistics; the identity of
+    a row (job, camera, serial) is looked up by its id for the few that
+    need it (:func:`figure_ids`)."""
     where: list[str] = []
     args: list[Any] = []
     for col, val in (("station", station), ("lensmodel", lensmodel)):
@@ -222,6 +223,17 @@ def fleet_rows(conn: sqlite3.Connection, *, station: str | None = None, since: f
     sql = f"SELECT {', '.join(FLEET_COLUMNS)} FROM camera_figures"
     if where:
         sql += " WHERE " + " AND ".join(where)
-    cur = conn.execute(sql + " ORDER BY created_at", args)
+    cur = conn.execute(sql, args)
     cur.row_factory = None  # plain tuples: ~3x faster than sqlite3.Row here
     return cur.fetchall()
+
+
+def figure_ids(conn: sqlite3.Connection, ids: list[int]) -> dict[int, tuple[str, int, str | None, str | None, float]]:
+    """figures row id -> (job id, camera, serial, station, created_at)."""
+    out = {}
+    for i in range(0, len(ids), 500):
+        chunk = ids[i:i + 500]
+        for r in conn.execute("SELECT id, job_id, camera, serial, station, created_at FROM camera_figures WHERE id IN"
+                              f" ({', '.join('?' * len(chunk))})", chunk):
+            out[int(r[0])] = (r[1], int(r[2]), r[3], r[4], float(r[5]))
+    return out

@@ -295,13 +295,14 @@ def fleet_page(request: Request) -> Response:
         per_station: dict[str, list[float]] = {}
         per_station_cx: dict[str, list[float]] = {}
         for r in rows:
-            st, day = r[3] or "", dt.datetime.fromtimestamp(r[4], dt.UTC).date().isoformat()
+            # FLEET_COLUMNS: id, station, created_at, verdict, failing_gates, fx, fy, cx, ...
+            st, day = r[1] or "", dt.datetime.fromtimestamp(r[2], dt.UTC).date().isoformat()
             c = cells.setdefault((st, day), [0, 0])
-            if r[5] in ("pass", "fail"):
-                c[0] += r[5] == "pass"
+            if r[3] in ("pass", "fail"):
+                c[0] += r[3] == "pass"
                 c[1] += 1
-            per_station.setdefault(st, []).append(r[7])
-            per_station_cx.setdefault(st, []).append(r[9])
+            per_station.setdefault(st, []).append(r[5])
+            per_station_cx.setdefault(st, []).append(r[7])
         days = sorted({d for _, d in cells})[-14:]
         pass_rows = []
         for g in by_station["groups"][:60]:

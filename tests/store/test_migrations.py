@@ -33,7 +33,7 @@ DECLARED = {
     "stereo_error_models": ["job_id", "calibration_id", "document", "created_at"],
     "calibration_versions": ["job_id", "root_id", "parent_id", "version", "reason", "created_at"],
     "profiles": ["name", "version", "config", "description", "created_by", "created_at"],
-    "camera_figures": ["job_id", "camera", "serial", "station", "mode", "created_at", "lensmodel", "width",
+    "camera_figures": ["id", "job_id", "camera", "serial", "station", "mode", "created_at", "lensmodel", "width",
                        "height", "fx", "fy", "cx", "cy", "rms_px", "mpe_px", "verdict", "job_verdict",
                        "failing_gates", "baseline_m", "rotation_deg"],
     "batches": ["id", "kind", "station", "request", "created_at"],
