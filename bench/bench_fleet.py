@@ -50,8 +50,9 @@ def seed(data: Path, n: int, stations: int, serials: int, days: int, rng: np.ran
     now = time.time()
     st_fx = 1000 + rng.normal(0, 5, stations)  # each station's lens batch differs a little
     vs = []
-    for _ in range(n):
-        k = int(rng.integers(serials))
+    owner = rng.permutation(n) % serials  # every serial gets n / serials versions
+    for i in range(n):
+        k = int(owner[i])
         s = k % stations
         fails = rng.random() < 0.1
         vs.append(Version(f"SN{k:06d}", f"ST{s:03d}", now - float(rng.random()) * days * DAY,
