@@ -11,9 +11,10 @@ from pydantic import BaseModel, Field
 
 from service.auth import Principal
 from service.errors import ApiError, not_found
-from service.followup_submit import _validated, merge_config, submit_rerun
+from service.followup_submit import submit_rerun
+from service.job_config import apply_profile, merge_config, validated_config
 from service.presenters import API, iso
-from store.batches import Batch, add_batch_jobs, batch_counts, batch_jobs, create_batch, get_batch, rerun_candidates
+from store.batches import Batch, add_batch_jobs, batch_counts, batch_jobs, batch_size, create_batch, get_batch, rerun_candidates
 from store.figures import job_figures
 from store.jobs import get_job
 
@@ -68,7 +69,8 @@ def start_rerun_batch(conn: sqlite3.Connection, principal: Principal, body: Batc
             parents.append(job)
     first = parents[0]
 
-    _validated(merge_config(first.config, change))  # the re-run's own check, before anything is written
+    # the re-run's own check (profile resolution included), before anything is written
+    validated_config(apply_profile(conn, first.config, change))
     batch_id = create_batch(conn, "rerun", None if principal.all_stations else principal.station,
                             {"filter": f.model_dump(), "config": change})
     rows = []
@@ -83,7 +85,7 @@ def start_rerun_batch(conn: sqlite3.Connection, principal: Principal, body: Batc
 
 
 def _count(conn: sqlite3.Connection, batch_id: str) -> int:
-    return int(conn.execute("SELECT COUNT(*) FROM batch_jobs WHERE batch_id = ?", (batch_id,)).fetchone()[0])
+    return batch_size(conn, batch_id)
 
 
 def visible_batch(conn: sqlite3.Connection, batch_id: str, principal: Principal) -> Batch:

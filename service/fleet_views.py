@@ -19,7 +19,7 @@ from service.auth import Principal
 from service.errors import ApiError, not_found
 from service.presenters import API, iso
 from store.blobs import BlobStore
-from store.figures import FigureRow, figure_ids, fleet_rows, job_figures
+from store.figures import FigureRow, figure_ids, fleet_rows, job_figures, job_kinds, serial_job_ids
 from store.results import get_result
 
 CAMERAS = "/api/v1/cameras"
@@ -40,17 +40,11 @@ def versions_of(conn: sqlite3.Connection, serial: str, principal: Principal) -> 
     station = principal.station_filter
     if station is None and not principal.all_stations:
         raise not_found("camera", serial)
-    sql = "SELECT DISTINCT job_id, created_at FROM camera_figures WHERE serial = ?"
-    args: list[Any] = [serial]
-    if station is not None:
-        sql += " AND station = ?"
-        args.append(station)
-    ids = [r[0] for r in conn.execute(sql + " ORDER BY created_at DESC, job_id DESC", args)]
+    ids = serial_job_ids(conn, serial, station)
     if not ids:
         raise not_found("camera", serial)
     figs = job_figures(conn, ids)
-    kinds = {r[0]: (r[1], r[2]) for r in conn.execute(
-        f"SELECT id, kind, parent_id FROM jobs WHERE id IN ({', '.join('?' * len(ids))})", ids)}
+    kinds = job_kinds(conn, ids)
     out = []
     for jid in ids:
         rows = figs.get(jid, [])

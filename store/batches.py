@@ -108,3 +108,7 @@ def rerun_candidates(conn: sqlite3.Connection, *, station: str | None, since: fl
 
 def _batch(row: sqlite3.Row) -> Batch:
     return Batch(row["id"], row["kind"], row["station"], json.loads(row["request"]), row["created_at"])
+
+
+def batch_size(conn: sqlite3.Connection, batch_id: str) -> int:
+    return int(conn.execute("SELECT COUNT(*) FROM batch_jobs WHERE batch_id = ?", (batch_id,)).fetchone()[0])

@@ -237,3 +237,25 @@ def figure_ids(conn: sqlite3.Connection, ids: list[int]) -> dict[int, tuple[str,
                               f" ({', '.join('?' * len(chunk))})", chunk):
             out[int(r[0])] = (r[1], int(r[2]), r[3], r[4], float(r[5]))
     return out
+
+
+def serial_job_ids(conn: sqlite3.Connection, serial: str, station: str | None = None) -> list[str]:
+    """Ids of the jobs with a figures row for camera ``serial`` (only
+    ``station``'s when given), newest first."""
+    sql = "SELECT DISTINCT job_id, created_at FROM camera_figures WHERE serial = ?"
+    args: list[Any] = [serial]
+    if station is not None:
+        sql += " AND station = ?"
+        args.append(station)
+    return [r[0] for r in conn.execute(sql + " ORDER BY created_at DESC, job_id DESC", args)]
+
+
+def job_kinds(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, tuple[str, str | None]]:
+    """job id -> (kind, parent id)."""
+    out: dict[str, tuple[str, str | None]] = {}
+    for i in range(0, len(job_ids), 500):
+        chunk = job_ids[i:i + 500]
+        for r in conn.execute(f"SELECT id, kind, parent_id FROM jobs WHERE id IN ({', '.join('?' * len(chunk))})",
+                              chunk):
+            out[r[0]] = (r[1], r[2])
+    return out
