@@ -133,7 +133,8 @@ def drift_of(conn: sqlite3.Connection, blobs: BlobStore, cache: DriftCache, seri
         if ca not in models_a or cb not in models_b:
             raise ApiError(409, "not_ready", "a version has no stored model for this camera")
         try:
-            d = camera_drift(models_a[ca], models_b[cb], _distance(doc_a, doc_b, ca, cb))
+            d = camera_drift(models_a[ca], models_b[cb], _distance(doc_a, doc_b, ca, cb),
+                             roi=(doc_b.get("config") or {}).get("roi"))
         except ValueError as e:
             raise ApiError(422, "not_comparable", str(e)) from None
         drifts.append(d)

@@ -16,8 +16,10 @@ ratio of 1.4 and the right camera under the same serial 8 (at the 0.34 m
 board distance); 1.0 would call the first significant, the uncertainty
 of a 7-view solve being underestimated.
 
-Region of interest: ``roi_mask`` (the inscribed disc of the imager, centre
-of the image, radius min(W, H) / 2, unless the caller passes another mask).
+Region of interest: the calibration's ``config.roi`` (calib.roi); a whole
+image ROI (the default) is taken as the imager's inscribed disc, radius
+min(W, H) / 2: the corners hold no board observation in most calibrations
+and their extrapolated difference says nothing about the module.
 For rigs also the change of the extrinsics between the two versions:
 baseline (mm) and relative rotation (deg).
 """
@@ -50,20 +52,21 @@ class CameraDrift:
     uncertainty: np.ndarray | None
     grid_px: np.ndarray
     roi: np.ndarray
+    region: dict[str, Any] | None = None
 
     def document(self) -> dict[str, Any]:
         return {"median_px": self.median_px, "p95_px": self.p95_px, "max_px": self.max_px,
                 "combined_uncertainty_median_px": self.uncertainty_median_px, "ratio_median": self.ratio_median,
                 "significance_ratio": SIGNIFICANCE_RATIO, "significant": self.significant,
-                "distance_m": self.distance_m, "roi": "inscribed disc of the imager",
+                "distance_m": self.distance_m, "roi": self.region,
                 "grid_points_in_roi": int(self.roi.sum())}
 
 
-def roi_mask(grid_px: np.ndarray, imagersize: tuple[int, int]) -> np.ndarray:
-    """(gh, gw) bool: grid points inside the imager's inscribed disc."""
+def inscribed_disc(imagersize: tuple[int, int]) -> dict[str, Any]:
+    """The ROI used when a calibration names none: the imager's inscribed
+    disc (radius min(W, H) / 2, as a calib.roi circle of the half-diagonal)."""
     w, h = imagersize
-    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-    return np.linalg.norm(grid_px - centre, axis=-1) <= min(w, h) / 2.0
+    return {"kind": "circle", "radius_frac": min(1.0, min(w, h) / float(np.hypot(w, h)))}
 
 
 def _uncertainty(model: Any, points: np.ndarray, at_infinity: bool) -> np.ndarray | None:
@@ -78,10 +81,15 @@ def _uncertainty(model: Any, points: np.ndarray, at_infinity: bool) -> np.ndarra
         return None
 
 
-def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width: int = GRID_WIDTH) -> CameraDrift:
+def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width: int = GRID_WIDTH,
+                 roi: Any = None) -> CameraDrift:
     """Drift of one camera from ``model0`` to ``model1`` (mrcal.cameramodel
-    of the same imager size) at ``distance_m`` (None: at infinity)."""
+    of the same imager size) at ``distance_m`` (None: at infinity), over
+    ``roi`` (a calib.roi region; None or the whole image: the inscribed disc,
+    the image corners being where neither calibration has data)."""
     import mrcal
+
+    from calib.roi import roi_dict, roi_mask
 
     w, h = (int(x) for x in model0.imagersize())
     if tuple(int(x) for x in model1.imagersize()) != (w, h):
@@ -90,7 +98,12 @@ def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width:
     both = model0.optimization_inputs() is not None and model1.optimization_inputs() is not None
     difflen, _diff, q0, rt10 = mrcal.projection_diff([model0, model1], gridn_width=grid_width,
                                                      distance=distance_m, use_uncertainties=both)
-    roi = roi_mask(q0, (w, h)) & np.isfinite(difflen)
+    region = roi_dict(roi) if roi is not None else {"kind": "full"}
+    if region.get("kind", "full") == "full":
+        region = inscribed_disc((w, h))
+    inside = roi_mask(region, (w, h), q0) & np.isfinite(difflen)
+    roi_grid = inside
+    roi = roi_grid
     d = difflen[roi]
     v0 = mrcal.unproject(q0, *model0.intrinsics(), normalize=True)
     if distance_m is not None:
@@ -114,7 +127,8 @@ def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width:
                        p95_px=float(np.percentile(d, 95)) if d.size else float("nan"),
                        max_px=float(np.max(d)) if d.size else float("nan"),
                        uncertainty_median_px=unc_med, ratio_median=ratio, significant=significant,
-                       distance_m=distance_m, difference=difflen, uncertainty=unc, grid_px=q0, roi=roi)
+                       distance_m=distance_m, difference=difflen, uncertainty=unc, grid_px=q0, roi=roi,
+                       region=region)
 
 
 def rig_change(rt_a: list[float] | None, rt_b: list[float] | None) -> dict[str, float] | None:
