@@ -5,6 +5,7 @@ import datetime as dt
 import sqlite3
 from typing import Any
 
+from store.figures import document_verdict
 from store.jobs import Job, job_inputs
 from store.results import get_result
 
@@ -30,19 +31,8 @@ def links(job: Job, cameras: list[int] | None = None) -> dict[str, Any]:
 
 
 def job_verdict(document: dict[str, Any] | None) -> str | None:
-    """"pass" / "fail" of a result document (a top-level verdict when there
-    is one, else every camera's quality verdict), None without verdicts."""
-    if not isinstance(document, dict):
-        return None
-    top = document.get("verdict")
-    if isinstance(top, dict) and isinstance(top.get("pass"), bool):
-        return "pass" if top["pass"] else "fail"
-    passes = [((c.get("quality") or {}).get("verdict") or {}).get("pass") for c in document.get("cameras") or []
-              if isinstance(c, dict)]
-    passes = [p for p in passes if isinstance(p, bool)]
-    if not passes:
-        return None
-    return "pass" if all(passes) else "fail"
+    """"pass" / "fail" of a result document (store.figures.document_verdict)."""
+    return document_verdict(document)
 
 
 def error_of(job: Job) -> dict[str, Any] | None:
@@ -75,13 +65,16 @@ def job_view(conn: sqlite3.Connection, job: Job) -> dict[str, Any]:
     }
 
 
-def job_summary(job: Job, cameras: list[int] | None = None, document: dict[str, Any] | None = None) -> dict[str, Any]:
+def job_summary(job: Job, cameras: list[int] | None = None, document: dict[str, Any] | None = None,
+                verdict: str | None = None) -> dict[str, Any]:
     """A list item: ``cameras`` with model files and the result ``document``
-    of a succeeded job give its model links and verdict."""
+    of a succeeded job (or its ``verdict`` from the figures table) give its
+    model links and verdict."""
     return {"id": job.id, "status": job.status, "mode": job.mode, "kind": job.kind, "station": job.station,
             "camera_serials": job.camera_serials, "attempts": job.attempts,
             "created_at": iso(job.created_at), "updated_at": iso(job.updated_at),
-            "finished_at": iso(job.finished_at), "verdict": job_verdict(document),
+            "finished_at": iso(job.finished_at),
+            "verdict": job_verdict(document) if document is not None else verdict,
             "error": error_of(job), "links": links(job, cameras)}
 
 

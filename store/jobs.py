@@ -122,6 +122,22 @@ def create_job(conn: sqlite3.Connection, job: NewJob, now: float | None = None) 
     return job_id, True
 
 
+def create_jobs(conn: sqlite3.Connection, jobs: list[tuple[NewJob, float]]) -> list[str]:
+    """Bulk import: insert (job, creation time) pairs without idempotency
+    keys in ONE transaction; their ids in order."""
+    ids = []
+    with write_tx(conn):
+        for job, now in jobs:
+            job_id = new_job_id()
+            conn.execute(
+                "INSERT INTO jobs (id, status, mode, input_kind, config, station, idempotency_scope,"
+                " max_attempts, created_at, updated_at) VALUES (?, 'queued', ?, ?, ?, ?, '', ?, ?, ?)",
+                (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station, job.max_attempts, now, now))
+            insert_inputs(conn, job_id, job.inputs, job.camera_serials, now)
+            ids.append(job_id)
+    return ids
+
+
 def insert_inputs(conn: sqlite3.Connection, job_id: str, inputs: list[NewInput], camera_serials: list[str],
                   now: float) -> None:
     """Inside the caller's write transaction: a new job's input rows (and
@@ -144,12 +160,13 @@ def get_job(conn: sqlite3.Connection, job_id: str) -> Job | None:
 
 def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_serial: str | None = None,
               limit: int = 50, cursor: str | None = None, statuses: list[str] | None = None,
-              since: float | None = None, until: float | None = None,
+              since: float | None = None, until: float | None = None, verdict: str | None = None,
               result_filter: Callable[[dict[str, Any]], bool] | None = None) -> tuple[list[Job], str | None]:
     """Jobs newest first, filtered; returns (page, next cursor or None).
     ``cursor`` is the opaque string a previous page returned (ValueError if
     malformed). statuses: any of these; since / until: created_at >= since
-    and < until (Unix seconds). result_filter: keep only succeeded jobs whose
+    and < until (Unix seconds); verdict: "pass" / "fail", the job verdict
+    of its figures rows (store.figures). result_filter: keep only succeeded jobs whose
     result document it accepts (applied here, page by page, so the cursor
     stays exact)."""
     where: list[str] = []
@@ -163,6 +180,11 @@ def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_se
     if statuses:
         where.append(f"status IN ({', '.join('?' * len(statuses))})")
         args += list(statuses)
+    if verdict is not None:
+        # correlated EXISTS on the figures primary key: the newest-first scan stops at the page size
+        where.append("status = 'succeeded' AND EXISTS (SELECT 1 FROM camera_figures f WHERE f.job_id = jobs.id"
+                     " AND f.job_verdict = ?)")
+        args.append(verdict)
     if result_filter is not None:
         where.append("status = 'succeeded'")
     if since is not None:

@@ -15,15 +15,16 @@ from starlette.concurrency import run_in_threadpool
 from service.auth import ReadKey, SubmitKey, check_station_claim, list_station, visible_job
 from service.deps import BlobsDep, ConnDep, SettingsDep
 from service.errors import ApiError, ErrorResponse, not_found
-from service.presenters import API, job_snapshot, job_summary, job_verdict, job_view
+from service.presenters import API, job_snapshot, job_summary, job_view
 from service.schemas import Accepted, Job, JobPage
 from service.schemas import Status as StatusValue
 from service.strict_query import STRICT_QUERY
 from service.submit import FILE_FIELDS, TEXT_FIELDS, submit
 from service.upload import receive_multipart
 from store import connect
+from store.figures import job_figures
 from store.jobs import Job as JobRow
-from store.jobs import cancel_job, get_job, list_jobs, result_documents, result_model_cameras
+from store.jobs import cancel_job, get_job, list_jobs, result_model_cameras
 
 router = APIRouter(prefix=API, tags=["calibrations"], dependencies=[STRICT_QUERY])
 
@@ -89,7 +90,7 @@ async def create_calibration(
                         headers={"Location": f"{API}/{job.id}"})
 
 
-def _time_param(name: str, value: str | None) -> float | None:
+def time_param(name: str, value: str | None) -> float | None:
     """ISO 8601 (a bare date or a time without zone is UTC) or Unix seconds -> Unix seconds."""
     if value is None:
         return None
@@ -128,20 +129,20 @@ def list_calibrations(
     if serial is not None and camera_serial is not None and serial != camera_serial:
         raise ApiError(422, "invalid_request", "serial and camera_serial name the same filter; give one",
                        {"serial": serial, "camera_serial": camera_serial})
-    t_since, t_until = _time_param("since", since), _time_param("until", until)
+    t_since, t_until = time_param("since", since), time_param("until", until)
     station, nothing = list_station(principal, station)
     if nothing:
         return {"items": [], "next_cursor": None}
-    keep = None if verdict is None else (lambda doc: job_verdict(doc) == verdict)
     try:
         jobs, nxt = list_jobs(conn, station=station, camera_serial=serial or camera_serial, limit=limit,
                               cursor=cursor, statuses=list(status) if status else None, since=t_since,
-                              until=t_until, result_filter=keep)
+                              until=t_until, verdict=verdict)
     except ValueError as e:
         raise ApiError(422, "invalid_cursor", str(e)) from None
     done = [j.id for j in jobs if j.status == "succeeded"]
-    cams, docs = result_model_cameras(conn, done), result_documents(conn, done)
-    return {"items": [job_summary(j, cams.get(j.id), docs.get(j.id)) for j in jobs], "next_cursor": nxt}
+    cams, figs = result_model_cameras(conn, done), job_figures(conn, done)  # figures: no result JSON parsed
+    return {"items": [job_summary(j, cams.get(j.id), verdict=figs[j.id][0].job_verdict if j.id in figs else None)
+                      for j in jobs], "next_cursor": nxt}
 
 
 @router.get("/{job_id}", response_model=Job, responses=_ERRORS, summary="A job: status, progress, result")
