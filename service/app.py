@@ -11,6 +11,7 @@ import anyio
 from fastapi import FastAPI
 
 from service.console.pages import router as console_router
+from service.capture_sessions import SessionRegistry
 from service.errors import install_error_handlers
 from service.routes import (
     batches,
@@ -23,6 +24,7 @@ from service.routes import (
     profiles,
     report_link,
     reports,
+    sessions,
     stereo_exports,
 )
 from service.settings import Settings
@@ -53,6 +55,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   lifespan=lifespan)
     app.state.settings = settings
     app.state.blobs = blobs
+    app.state.capture_sessions = SessionRegistry()
     install_error_handlers(app)
     app.include_router(health.router)
     app.include_router(docs.router)
@@ -66,6 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(fleet.router)
     app.include_router(batches.router)
     app.include_router(console_router)
+    app.include_router(sessions.router)
     return app
 
 

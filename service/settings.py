@@ -38,6 +38,10 @@ class Settings(BaseSettings):
     console_session_seconds: float = Field(8 * 3600.0, gt=0, le=30 * 86400,
                                            description="Lifetime of a web console sign-in (its cookie and "
                                            "server-side session).")
+    session_idle_seconds: float = Field(900.0, gt=0, description="A capture session idle this long expires "
+                                        "(its frames are dropped).")
+    session_max_frames: int = Field(500, ge=1, description="Most frames one capture session accepts to "
+                                     "receive (429 after).")
 
     @property
     def db_file(self) -> Path:

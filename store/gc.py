@@ -31,7 +31,8 @@ def collect_garbage(conn: sqlite3.Connection, blobs: BlobStore, *, older_than_se
         rows = conn.execute("DELETE FROM blobs WHERE created_at < ? AND sha256 NOT IN "
                             "(SELECT sha256 FROM job_inputs UNION SELECT sha256 FROM result_models"
                             " UNION SELECT report_sha256 FROM results WHERE report_sha256 IS NOT NULL"
-                            " UNION SELECT corners_sha256 FROM results WHERE corners_sha256 IS NOT NULL)",
+                            " UNION SELECT corners_sha256 FROM results WHERE corners_sha256 IS NOT NULL"
+                            " UNION SELECT sha256 FROM capture_frames)",
                             (cutoff,)).rowcount
     files = nbytes = 0
     for sha in blobs.all_digests() - keep:

@@ -121,7 +121,8 @@ def referenced_blobs(conn: sqlite3.Connection) -> set[str]:
     rows = conn.execute(
         "SELECT sha256 FROM job_inputs UNION SELECT sha256 FROM result_models"
         " UNION SELECT report_sha256 FROM results WHERE report_sha256 IS NOT NULL"
-        " UNION SELECT corners_sha256 FROM results WHERE corners_sha256 IS NOT NULL").fetchall()
+        " UNION SELECT corners_sha256 FROM results WHERE corners_sha256 IS NOT NULL"
+        " UNION SELECT sha256 FROM capture_frames").fetchall()
     return {r[0] for r in rows}
 
 

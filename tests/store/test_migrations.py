@@ -39,12 +39,17 @@ DECLARED = {
     "batches": ["id", "kind", "station", "request", "created_at"],
     "batch_jobs": ["batch_id", "job_id", "position", "source_id", "label"],
     "console_sessions": ["id", "key_id", "created_at", "expires_at", "ended_at"],
+    "capture_sessions": ["id", "station", "mode", "config", "options", "status", "width", "height", "frames",
+                         "views", "state", "version", "job_id", "created_at", "updated_at", "finished_at"],
+    "capture_frames": ["session_id", "idx", "camera", "name", "sha256", "size_bytes", "width", "height",
+                       "corners"],
 }
 DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
                     "job_cameras_serial", "job_inputs_sha", "job_progress_job", "api_keys_station",
                     "jobs_parent", "stereo_error_models_calibration", "camera_figures_serial",
                     "camera_figures_station", "camera_figures_created", "camera_figures_job_verdict",
-                    "batches_created", "batch_jobs_position"}
+                    "batches_created", "batch_jobs_position",
+                    "capture_sessions_status", "capture_frames_sha"}
 
 
 @pytest.fixture

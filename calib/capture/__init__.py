@@ -1,0 +1,1 @@
+"""Live capture sessions: frame checks, warm incremental solves, next pose."""
