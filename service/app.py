@@ -10,12 +10,13 @@ from contextlib import asynccontextmanager
 import anyio
 from fastapi import FastAPI
 
-from service.console.pages import router as console_router
 from service.capture_sessions import SessionRegistry
+from service.console.pages import router as console_router
 from service.errors import install_error_handlers
 from service.routes import (
     batches,
     calibrations,
+    capture_page,
     docs,
     fleet,
     followups,
@@ -70,6 +71,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(batches.router)
     app.include_router(console_router)
     app.include_router(sessions.router)
+    app.include_router(capture_page.router)
     return app
 
 

@@ -22,12 +22,13 @@ import numpy as np
 
 from calib.boards import BoardSpec
 from calib.capture.frame_checks import FrameLimits, edge_blur_px, pose_change, seen_fraction
-from calib.capture.next_pose import from_coverage, from_guidance
+from calib.capture.next_pose import choose, from_coverage, from_guidance
 from calib.config import CalibrationConfig
 from calib.detect import detect_view
 from calib.errors import CalibError
 from calib.mono.mrcal_solve import calibrate_mrcal, estimate_focal_px, observations_array, refine_mrcal, solution_from_inputs
 from calib.quality.assess import assess_camera
+from calib.quality.gates import DEFAULT_GATES
 from calib.types import CameraSolution, ViewObservation
 
 MIN_SOLVE_VIEWS = 3
@@ -72,6 +73,11 @@ class CaptureCamera:
         t0 = time.perf_counter()
         view = detect_view(name, gray, self.board)
         self.timings_ms["detect"] = 1e3 * (time.perf_counter() - t0)
+        return self.check_view(view, gray)
+
+    def check_view(self, view: ViewObservation, gray: np.ndarray | None = None) -> FrameCheck:
+        """Check a detected view (the blur check needs its image ``gray``;
+        corner-only input, e.g. simulated observations, skips it)."""
         if not view.usable:
             return FrameCheck(view, NO_BOARD, "board not detected")
         corners = view.corners_px
@@ -79,11 +85,14 @@ class CaptureCamera:
         if seen < self.limits.min_corner_fraction:
             return FrameCheck(view, PARTIAL, f"only {seen:.0%} of the board's corners seen "
                               f"(minimum {self.limits.min_corner_fraction:.0%})", seen=seen)
-        blur = edge_blur_px(gray, corners)
-        if blur > self.limits.max_blur_px:
-            return FrameCheck(view, BLURRED, f"edges blurred over {blur:.1f} px "
-                              f"(maximum {self.limits.max_blur_px:.1f} px)", blur_px=blur, seen=seen)
-        size = (int(gray.shape[1]), int(gray.shape[0]))
+        blur = None
+        if gray is not None:
+            blur = edge_blur_px(gray, corners)
+            if blur > self.limits.max_blur_px:
+                return FrameCheck(view, BLURRED, f"edges blurred over {blur:.1f} px "
+                                  f"(maximum {self.limits.max_blur_px:.1f} px)", blur_px=blur, seen=seen)
+        assert view.imagersize is not None
+        size = view.imagersize
         change = pose_change(corners, [v.corners_px for v in self.views], size)
         if change < self.limits.min_pose_change:
             return FrameCheck(view, TOO_CLOSE, f"pose too close to one already held (corners moved "
@@ -187,8 +196,15 @@ class CaptureCamera:
         if self.imagersize is None:
             return None
         q = self.quality
-        if q is not None and q["next_view"].get("available") and self.solution is not None:
-            return from_guidance(q["next_view"], self.solution.lensmodel, self.solution.intrinsics, self.board)
+        if q is not None and self.extras is not None and self.solution is not None:
+            gate = (self.config.gates or DEFAULT_GATES).get("coverage")
+            need_cov = gate is not None and q["coverage"] < gate
+            best = choose(self.extras.get("next_view_candidates") or [], self.solution.lensmodel,
+                          self.solution.intrinsics, self.board, self.imagersize,
+                          np.asarray(self.extras["coverage_counts"]), need_cov,
+                          [v.corners_px for v in self.views], 1.5 * self.limits.min_pose_change)
+            if best is not None:
+                return from_guidance(best, self.solution.lensmodel, self.solution.intrinsics, self.board)
         f = (estimate_focal_px(observations_array(self.views, self.board), self.board, self.imagersize)
              if self.views else 0.8 * self.imagersize[0])
         return from_coverage(corners, len(self.views), self.imagersize, self.board, f,
@@ -223,9 +239,21 @@ class CaptureSession:
         """One frame: an image per camera (uint8 (H, W) each)."""
         if len(grays) != len(self.cameras):
             raise ValueError(f"expected {len(self.cameras)} image(s), got {len(grays)}")
-        self.frames += 1
         t0 = time.perf_counter()
         checks = [cam.check(n, g) for cam, n, g in zip(self.cameras, names, grays, strict=True)]
+        return self._decide(checks, t0)
+
+    def add_views(self, views: list[ViewObservation]) -> FrameAnswer:
+        """One frame given as detected views (one per camera; no blur check)."""
+        if len(views) != len(self.cameras):
+            raise ValueError(f"expected {len(self.cameras)} view(s), got {len(views)}")
+        t0 = time.perf_counter()
+        return self._decide([cam.check_view(v) for cam, v in zip(self.cameras, views, strict=True)], t0)
+
+    def _decide(self, checks: list[FrameCheck], t0: float) -> FrameAnswer:
+        self.frames += 1
+        for cam, c in zip(self.cameras, checks, strict=True):
+            cam.imagersize = cam.imagersize or c.view.imagersize  # the next pose can be drawn from frame 1 on
         t1 = time.perf_counter()
         bad = next((c for c in checks if c.reason is not None), None)
         if bad is None:

@@ -45,6 +45,7 @@ class PageReport:
     page_height: int = 0
     screenshot_png: bytes = b""
     text: str = ""  # document.body.innerText: what a person reads
+    probe: Any = None  # the value of inspect_page's ``probe`` expression
 
 
 class _Pipe:
@@ -100,9 +101,13 @@ class _Pipe:
             self.events.append(m)
 
 
-def inspect_page(url: str, width: int = 1280, timeout: float = 60.0) -> PageReport:
+def inspect_page(url: str, width: int = 1280, timeout: float = 60.0, wait_for: str | None = None,
+                 probe: str | None = None) -> PageReport:
     """Load ``url`` in a fresh headless Chromium profile; return what it saw
-    and a full-page PNG screenshot ``width`` CSS px wide."""
+    and a full-page PNG screenshot ``width`` CSS px wide. ``wait_for``: a
+    JavaScript expression polled after the load until it is true (a page
+    that fetches its data); ``probe``: an expression whose JSON-able value
+    is returned in ``PageReport.probe``."""
     exe = chromium_binary()
     if exe is None:
         raise RuntimeError("chromium not installed")
@@ -139,6 +144,20 @@ def inspect_page(url: str, width: int = 1280, timeout: float = 60.0) -> PageRepo
         pipe.events.clear()
         pipe.call("Page.navigate", {"url": url}, session=sess)
         pipe.wait_event("Page.loadEventFired", timeout=timeout)
+        if wait_for is not None:
+            deadline = time.monotonic() + timeout
+            while True:
+                r = pipe.call("Runtime.evaluate", {"expression": f"Boolean({wait_for})", "returnByValue": True},
+                              session=sess)
+                if r["result"].get("value") is True:
+                    break
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"page never satisfied {wait_for!r}")
+                time.sleep(0.2)
+        if probe is not None:
+            r = pipe.call("Runtime.evaluate", {"expression": f"JSON.stringify({probe})", "returnByValue": True},
+                          session=sess)
+            out.probe = json.loads(r["result"]["value"])
         js = ("JSON.stringify({title: document.title, h: document.documentElement.scrollHeight,"
               " text: document.body ? document.body.innerText : '',"
               " imgs: Array.from(document.images).map(i => ({src: i.getAttribute('src').slice(0, 40),"

@@ -212,3 +212,41 @@ def test_frame_limit_and_expiry(tight_server: Server, datasets: Path) -> None:
     n = db.execute("SELECT count(*) FROM capture_frames WHERE session_id = ?", (sid2,)).fetchone()[0]
     db.close()
     assert n == 0  # an expired session keeps no frames
+
+
+@pytest.mark.browser
+def test_operator_page_in_headless_chromium(server: Server, datasets: Path, artifacts_dir: Path) -> None:
+    """The operator page loads nothing but itself and the session API, and
+    shows the session's live state: views, the next pose outline, the gates."""
+    from tests.report.chromium_cdp import chromium_binary, inspect_page
+
+    if chromium_binary() is None:
+        pytest.fail("headless Chromium is needed: apt-get install -y chromium")
+    with server.client() as c:
+        sid = new_session(c)["id"]
+        for p in left_images(datasets)[:4]:
+            assert frame(c, sid, p).json()["accepted"] is True
+        state = c.get(f"/api/v1/sessions/{sid}").json()["state"]
+    url = f"{server.url}/capture#session={sid}&token={server.token}"
+    probe = ("({views: document.getElementById('views').textContent,"
+             " words: document.getElementById('words').textContent,"
+             " points: document.getElementById('pose').getAttribute('points'),"
+             " cells: document.querySelectorAll('#cells rect').length,"
+             " filled: Array.from(document.querySelectorAll('#cells rect'))"
+             "   .filter(r => r.getAttribute('fill') !== 'none').length,"
+             " gates: Array.from(document.querySelectorAll('#gates tr')).map(t => t.className),"
+             " done: getComputedStyle(document.getElementById('done')).display})")
+    seen = inspect_page(url, wait_for="document.body.dataset.version", probe=probe)
+    (artifacts_dir / "capture-operator-page.png").write_bytes(seen.screenshot_png)
+    assert seen.console_errors == []
+    assert all(u.startswith(server.url) for u in seen.requests), seen.requests
+    assert {u.split("?")[0] for u in seen.requests} == {f"{server.url}/capture", f"{server.url}/api/v1/sessions/{sid}"}
+    got = seen.probe
+    assert got["views"] == "4" and got["words"] == state["next_pose"]["words"]
+    pts = [tuple(float(x) for x in p.split(",")) for p in got["points"].split()]
+    want = state["next_pose"]["outline_px"]
+    assert len(pts) == 4 and all(abs(a - b) < 0.06 for p, q in zip(pts, want, strict=True) for a, b in zip(p, q, strict=True))
+    counts = state["cameras"][0]["coverage_counts"]
+    assert got["cells"] == 100 and got["filled"] == sum(v > 0 for row in counts for v in row) > 10
+    assert got["gates"] == ["pass" if g["pass"] else "fail" for g in state["verdict"]["gates"]]
+    assert got["done"] == "none"  # the session has not passed yet

@@ -1,0 +1,216 @@
+"""Live capture sessions (calib.capture): how many frames until the verdict
+passes, how good the result is, and what a frame answer costs.
+
+1. Simulated operator, known camera (calib.testing.synthetic truth model,
+   corner observations with Gaussian noise, no images): the operator shows
+   the board where the session's ``next_pose`` says (with hand jitter),
+   vs. random poses, vs. a fixed 20-pose script (repeated with jitter past
+   20). Prints frames needed until ``done`` (median, 90th percentile; a run
+   that never passes within --max-frames counts as that cap and is
+   reported) and the true error of the result over the imager.
+2. Real replay: each real set in CALSVC_DATASETS streamed frame by frame in
+   file order; the frame at which the session said done (or never), and
+   whether the calibration from the frames up to done agrees with the one
+   from all frames within their combined uncertainty
+   (mrcal.projection_diff over the imager vs the two uncertainties).
+3. Latency: per-frame answer p50/p95 at 10 and 30 accepted views for
+   rendered 640x480 and 1920x1080 frames, with the detection time apart.
+
+Usage: python bench/bench_capture.py [--runs 50] [--part sim,replay,latency]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import mrcal
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.common import datasets_root
+from calib.boards import parse_board
+from calib.capture.session import CaptureSession
+from calib.config import CalibrationConfig
+from calib.quality.guidance import REGION_NAMES  # noqa: F401
+from calib.testing.synthetic import project_corners, ray_grid, render_view, truth_model
+from calib.types import ViewObservation
+from calib.versions import versions
+
+BOARD = "chessboard:10x7:0.03"
+IMAGER = (640, 480)
+LENSMODEL = "LENSMODEL_OPENCV8"
+NOISE_PX = 0.2
+# the board (0.27 m wide) fills ~22 % of the width here: fully in view at
+# every 3 x 3 region the guidance proposes
+WORKING_DISTANCE_M = 1.0
+# the station's acceptance profile in this simulation: the default gates
+# with the MPE and uncertainty limits a 0.2 px detector can reach over the
+# whole imager of an OPENCV8 lens in tens of views (the defaults, 0.5 / 0.3
+# px, need ~0.1 px corners: the band scales with the noise)
+SIM_GATES = {"mpe_px": 1.0, "alpha": 0.05, "uncertainty_px_at_working_distance": 0.5, "coverage": 0.9}
+JITTER_CENTRE = 0.03  # hand jitter: board centre, fraction of the width (stdev)
+JITTER_TILT_DEG = 5.0
+JITTER_DIST = 0.05
+
+
+def pose_at(model: mrcal.cameramodel, board, q_centre, distance_m: float, tx_deg: float, ty_deg: float) -> np.ndarray:
+    """(6,) rt_cam_board: board centre on pixel q_centre at distance_m, tilted about x then y."""
+    lm, intr = model.intrinsics()
+    v = mrcal.unproject(np.asarray(q_centre, float), lm, intr, normalize=True)
+    r = mrcal.r_from_R(mrcal.R_from_r(np.array([0.0, np.radians(ty_deg), 0.0]))
+                       @ mrcal.R_from_r(np.array([np.radians(tx_deg), 0.0, 0.0])))
+    local = np.array([(board.cols - 1) * board.square_m / 2, (board.rows - 1) * board.square_m / 2, 0.0])
+    return np.r_[r, v * distance_m - mrcal.rotate_point_r(r, local)]
+
+
+def jitter(model, board, rt: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The pose a person actually holds when asked for ``rt``."""
+    w, _h = IMAGER
+    lm, intr = model.intrinsics()
+    centre = mrcal.transform_point_rt(rt, np.array([(board.cols - 1) * board.square_m / 2,
+                                                    (board.rows - 1) * board.square_m / 2, 0.0]))
+    q = mrcal.project(centre, lm, intr) + rng.normal(0, JITTER_CENTRE * w, 2)
+    d = float(np.linalg.norm(centre)) * (1 + rng.normal(0, JITTER_DIST))
+    R = mrcal.R_from_r(rt[:3])
+    # recover tilts approximately from R (about y then x): enough for jitter
+    tx = np.degrees(np.arctan2(R[2, 1], R[1, 1])) + rng.normal(0, JITTER_TILT_DEG)
+    ty = np.degrees(np.arcsin(np.clip(-R[2, 0], -1, 1))) + rng.normal(0, JITTER_TILT_DEG)
+    return pose_at(model, board, q, d, tx, ty)
+
+
+def observe(model, board, rt: np.ndarray, rng: np.random.Generator, name: str) -> ViewObservation:
+    """Corner observation of a pose: NaN-free (a chessboard is seen whole or
+    not at all), noise NOISE_PX; 'board not detected' if any corner leaves
+    the image or the board faces away."""
+    q = project_corners(model, board, rt)
+    w, h = IMAGER
+    p = mrcal.transform_point_rt(rt, board.object_points())
+    normal = mrcal.rotate_point_r(rt[:3], np.array([0.0, 0.0, 1.0]))
+    facing = abs(float(normal @ (p.mean(axis=0) / np.linalg.norm(p.mean(axis=0))))) > 0.26  # < 75 deg
+    if (not facing or np.any(p[:, 2] <= 0) or np.any(q < 1) or np.any(q[:, 0] > w - 2)
+            or np.any(q[:, 1] > h - 2)):
+        return ViewObservation(name, IMAGER, None, "board not detected")
+    return ViewObservation(name, IMAGER, q + rng.normal(0, NOISE_PX, q.shape), None, "synthetic")
+
+
+def script_poses(model, board) -> list[np.ndarray]:
+    """The fixed 20-pose script: 3 x 3 grid facing the camera (9), the
+    centre tilted +-35 deg about x and y (4), the four corners tilted 30
+    deg towards the centre (4), the centre nearer / farther / tilted both (3)."""
+    w, h = IMAGER
+    out = []
+    cells = [((2 * ix + 1) / 6 * (w - 1), (2 * iy + 1) / 6 * (h - 1)) for iy in range(3) for ix in range(3)]
+    d = WORKING_DISTANCE_M
+    for q in cells:
+        out.append(pose_at(model, board, q, d, 0, 0))
+    c = ((w - 1) / 2, (h - 1) / 2)
+    for tx, ty in ((35, 0), (-35, 0), (0, 35), (0, -35)):
+        out.append(pose_at(model, board, c, d, tx, ty))
+    for q, tx, ty in ((cells[0], -30, 30), (cells[2], -30, -30), (cells[6], 30, 30), (cells[8], 30, -30)):
+        out.append(pose_at(model, board, q, d, tx, ty))
+    out += [pose_at(model, board, c, 0.8 * d, 0, 0), pose_at(model, board, c, 1.3 * d, 0, 0),
+            pose_at(model, board, c, d, 25, 25)]
+    return out
+
+
+def random_pose(model, board, rng: np.random.Generator) -> np.ndarray:
+    w, h = IMAGER
+    q = (rng.uniform(0, w - 1), rng.uniform(0, h - 1))
+    return pose_at(model, board, q, WORKING_DISTANCE_M * rng.uniform(0.75, 1.35), rng.uniform(-40, 40),
+                   rng.uniform(-40, 40))
+
+
+def true_error_px(model, sol_intrinsics: np.ndarray, lensmodel: str) -> tuple[float, float]:
+    """(RMS, max) px over a 32 x 24 grid of the imager: a true observation
+    direction projected through the estimate vs through the truth (at
+    infinity: intrinsics only)."""
+    w, h = IMAGER
+    g = np.stack(np.meshgrid(np.linspace(0, w - 1, 32), np.linspace(0, h - 1, 24)), -1).reshape(-1, 2)
+    lm, intr = model.intrinsics()
+    v = mrcal.unproject(g, lm, intr)
+    d = np.linalg.norm(mrcal.project(v, lensmodel, sol_intrinsics) - g, axis=1)
+    return float(np.sqrt(np.mean(d * d))), float(d.max())
+
+
+def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
+    model = truth_model(LENSMODEL, IMAGER)
+    board = parse_board(BOARD)
+    cfg = CalibrationConfig(board=BOARD, lensmodel=LENSMODEL, working_distance_m=WORKING_DISTANCE_M, seed=seed,
+                            gates=SIM_GATES)
+    s = CaptureSession(cfg)
+    rng = np.random.default_rng(seed)
+    script = script_poses(model, board)
+    state = s.state()
+    for k in range(max_frames):
+        if strategy == "guided" and state["next_pose"] is None:  # nothing seen yet: the centre
+            rt = jitter(model, board, pose_at(model, board, (IMAGER[0] / 2, IMAGER[1] / 2), WORKING_DISTANCE_M, 0, 0),
+                        rng)
+        elif strategy == "guided":
+            rt = jitter(model, board, np.array(state["next_pose"]["rt_cam_board"]), rng)
+        elif strategy == "random":
+            rt = random_pose(model, board, rng)
+        else:
+            rt = script[k] if k < len(script) else jitter(model, board, script[k % len(script)], rng)
+        s.add_views([observe(model, board, rt, rng, f"{strategy}-{k:03d}")])
+        state = s.state()
+        if state["done"]:
+            sol = s.cameras[0].solution
+            assert sol is not None
+            rms_e, max_e = true_error_px(model, sol.intrinsics, sol.lensmodel)
+            return {"frames": k + 1, "views": s.views, "done": True, "err_rms": rms_e, "err_max": max_e}
+    sol = s.cameras[0].solution
+    rms_e, max_e = true_error_px(model, sol.intrinsics, sol.lensmodel) if sol is not None else (np.nan, np.nan)
+    return {"frames": max_frames, "views": s.views, "done": False, "err_rms": rms_e, "err_max": max_e}
+
+
+def part_sim(runs: int, max_frames: int) -> None:
+    print(f"== simulated operator: truth {LENSMODEL} {IMAGER[0]}x{IMAGER[1]}, board {BOARD}, noise {NOISE_PX} px, "
+          f"gates {SIM_GATES}, working distance {WORKING_DISTANCE_M} m, {runs} runs each, cap {max_frames} frames")
+    summary = {}
+    for strategy in ("guided", "random", "script"):
+        t0 = time.perf_counter()
+        res = [run_sim(strategy, 1000 + i, max_frames) for i in range(runs)]
+        frames = np.array([r["frames"] for r in res], float)
+        ok = [r for r in res if r["done"]]
+        err_max = np.array([r["err_max"] for r in ok]) if ok else np.array([np.nan])
+        err_rms = np.array([r["err_rms"] for r in ok]) if ok else np.array([np.nan])
+        summary[strategy] = float(np.median(frames))
+        print(f"{strategy:7s} frames to done median {np.median(frames):5.1f}  p90 {np.percentile(frames, 90):5.1f}  "
+              f"passed {len(ok)}/{runs}  true error over the imager (passed runs) RMS median "
+              f"{np.median(err_rms):.3f} px, max median {np.median(err_max):.3f} px  "
+              f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+    print(f"guided / random median frames: {summary['guided'] / summary['random']:.2f} (target <= 0.60); "
+          f"guided / script: {summary['guided'] / summary['script']:.2f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=50)
+    ap.add_argument("--max-frames", type=int, default=80)
+    ap.add_argument("--part", default="sim,replay,latency")
+    a = ap.parse_args()
+    parts = set(a.part.split(","))
+    print("versions", versions())
+    if "sim" in parts:
+        part_sim(a.runs, a.max_frames)
+    if "replay" in parts:
+        part_replay()
+    if "latency" in parts:
+        part_latency()
+
+
+def part_replay() -> None:
+    raise NotImplementedError
+
+
+def part_latency() -> None:
+    raise NotImplementedError
+
+
+_ = (render_view, ray_grid, datasets_root)
+
+if __name__ == "__main__":
+    main()
