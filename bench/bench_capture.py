@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from multiprocessing import Pool
 from pathlib import Path
 
 import mrcal
@@ -41,16 +42,13 @@ from calib.versions import versions
 
 BOARD = "chessboard:10x7:0.03"
 IMAGER = (640, 480)
-LENSMODEL = "LENSMODEL_OPENCV8"
-NOISE_PX = 0.2
+LENSMODEL = "LENSMODEL_OPENCV4"
+NOISE_PX = 0.1
 # the board (0.27 m wide) fills ~22 % of the width here: fully in view at
 # every 3 x 3 region the guidance proposes
 WORKING_DISTANCE_M = 1.0
-# the station's acceptance profile in this simulation: the default gates
-# with the MPE and uncertainty limits a 0.2 px detector can reach over the
-# whole imager of an OPENCV8 lens in tens of views (the defaults, 0.5 / 0.3
-# px, need ~0.1 px corners: the band scales with the noise)
-SIM_GATES = {"mpe_px": 1.0, "alpha": 0.05, "uncertainty_px_at_working_distance": 0.5, "coverage": 0.9}
+# the default gates
+SIM_GATES = {"mpe_px": 0.5, "alpha": 0.05, "uncertainty_px_at_working_distance": 0.3, "coverage": 0.9}
 JITTER_CENTRE = 0.03  # hand jitter: board centre, fraction of the width (stdev)
 JITTER_TILT_DEG = 5.0
 JITTER_DIST = 0.05
@@ -67,18 +65,36 @@ def pose_at(model: mrcal.cameramodel, board, q_centre, distance_m: float, tx_deg
 
 
 def jitter(model, board, rt: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The pose a person actually holds when asked for ``rt``."""
+    """The pose a person actually holds when asked for ``rt``: the board
+    turned by a random rotation (JITTER_TILT_DEG stdev per axis) about its
+    centre, the centre moved sideways (JITTER_CENTRE of the width, in
+    pixels at its depth) and in depth (JITTER_DIST)."""
     w, _h = IMAGER
-    lm, intr = model.intrinsics()
-    centre = mrcal.transform_point_rt(rt, np.array([(board.cols - 1) * board.square_m / 2,
-                                                    (board.rows - 1) * board.square_m / 2, 0.0]))
-    q = mrcal.project(centre, lm, intr) + rng.normal(0, JITTER_CENTRE * w, 2)
-    d = float(np.linalg.norm(centre)) * (1 + rng.normal(0, JITTER_DIST))
+    _lm, intr = model.intrinsics()
+    local = np.array([(board.cols - 1) * board.square_m / 2, (board.rows - 1) * board.square_m / 2, 0.0])
     R = mrcal.R_from_r(rt[:3])
-    # recover tilts approximately from R (about y then x): enough for jitter
-    tx = np.degrees(np.arctan2(R[2, 1], R[1, 1])) + rng.normal(0, JITTER_TILT_DEG)
-    ty = np.degrees(np.arcsin(np.clip(-R[2, 0], -1, 1))) + rng.normal(0, JITTER_TILT_DEG)
-    return pose_at(model, board, q, d, tx, ty)
+    c = mrcal.transform_point_rt(rt, local)
+    R2 = mrcal.R_from_r(np.radians(rng.normal(0, JITTER_TILT_DEG, 3))) @ R
+    side = rng.normal(0, JITTER_CENTRE * w, 2) / intr[0] * c[2]
+    c2 = (c + np.r_[side, 0.0]) * (1 + rng.normal(0, JITTER_DIST))
+    return np.r_[mrcal.r_from_R(R2), c2 - R2 @ local]
+
+
+def match_outline(model, board, outline_px: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The pose a person holds to match the board outline drawn on the
+    imager: the true camera's pose whose outer corners land on the outline
+    (PnP through the true lens), then hand jitter."""
+    import cv2
+
+    lm, intr = model.intrinsics()
+    pb = board.object_points().reshape(board.rows, board.cols, 3)
+    quad = np.array([pb[0, 0], pb[0, -1], pb[-1, -1], pb[-1, 0]])
+    v = mrcal.unproject(np.asarray(outline_px, float), lm, intr)
+    m = v[:, :2] / v[:, 2:3]
+    ok, rvec, tvec = cv2.solvePnP(quad, m, np.eye(3), None, flags=cv2.SOLVEPNP_IPPE)
+    rt = np.r_[rvec.ravel(), tvec.ravel()]
+    assert ok and rt[5] > 0, (outline_px, rt)
+    return jitter(model, board, rt, rng)
 
 
 def observe(model, board, rt: np.ndarray, rng: np.random.Generator, name: str) -> ViewObservation:
@@ -149,7 +165,7 @@ def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
             rt = jitter(model, board, pose_at(model, board, (IMAGER[0] / 2, IMAGER[1] / 2), WORKING_DISTANCE_M, 0, 0),
                         rng)
         elif strategy == "guided":
-            rt = jitter(model, board, np.array(state["next_pose"]["rt_cam_board"]), rng)
+            rt = match_outline(model, board, np.array(state["next_pose"]["outline_px"]), rng)
         elif strategy == "random":
             rt = random_pose(model, board, rng)
         else:
@@ -166,13 +182,14 @@ def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
     return {"frames": max_frames, "views": s.views, "done": False, "err_rms": rms_e, "err_max": max_e}
 
 
-def part_sim(runs: int, max_frames: int) -> None:
+def part_sim(runs: int, max_frames: int, procs: int) -> None:
     print(f"== simulated operator: truth {LENSMODEL} {IMAGER[0]}x{IMAGER[1]}, board {BOARD}, noise {NOISE_PX} px, "
           f"gates {SIM_GATES}, working distance {WORKING_DISTANCE_M} m, {runs} runs each, cap {max_frames} frames")
     summary = {}
     for strategy in ("guided", "random", "script"):
         t0 = time.perf_counter()
-        res = [run_sim(strategy, 1000 + i, max_frames) for i in range(runs)]
+        with Pool(procs) as pool:
+            res = pool.starmap(run_sim, [(strategy, 1000 + i, max_frames) for i in range(runs)])
         frames = np.array([r["frames"] for r in res], float)
         ok = [r for r in res if r["done"]]
         err_max = np.array([r["err_max"] for r in ok]) if ok else np.array([np.nan])
@@ -191,11 +208,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--max-frames", type=int, default=80)
     ap.add_argument("--part", default="sim,replay,latency")
+    ap.add_argument("--procs", type=int, default=2, help="processes for the simulated runs")
     a = ap.parse_args()
     parts = set(a.part.split(","))
     print("versions", versions())
     if "sim" in parts:
-        part_sim(a.runs, a.max_frames)
+        part_sim(a.runs, a.max_frames, a.procs)
     if "replay" in parts:
         part_replay()
     if "latency" in parts:

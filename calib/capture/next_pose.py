@@ -140,17 +140,21 @@ def region_counts(corners: np.ndarray, imagersize: tuple[int, int]) -> np.ndarra
 
 
 def from_coverage(corners: np.ndarray, n_views: int, imagersize: tuple[int, int], board: BoardSpec,
-                  focal_px: float, distance_m: float | None) -> dict[str, Any]:
+                  focal_px: float, apparent_width_px: float | None = None) -> dict[str, Any]:
     """next_pose before any solve: the emptiest third of the image (ties: the
     centre first, then reading order) where the board fits, tilt
     TILTS_DEG[n_views % 5] (else facing the camera), through a pinhole
-    camera of focal ``focal_px`` centred on the image."""
+    camera of focal ``focal_px`` centred on the image, at the distance where
+    the board's first row spans ``apparent_width_px`` (the views held so
+    far; default _FILL of the width). The outline hardly depends on the
+    focal length guessed (only the tilts' perspective does); the distance
+    said is only as good as that guess."""
     w, h = imagersize
     counts = region_counts(corners, imagersize)
     order = [(1, 1)] + [(iy, ix) for iy in range(3) for ix in range(3) if (iy, ix) != (1, 1)]
     order.sort(key=lambda c: counts[c])  # stable: ties keep the centre-first order
     board_w = (board.cols - 1) * board.square_m
-    d = distance_m if distance_m else focal_px * board_w / (_FILL * w)
+    d = focal_px * board_w / (apparent_width_px or _FILL * w)
     intr = np.array([focal_px, focal_px, (w - 1) / 2, (h - 1) / 2])
     tilts = [TILTS_DEG[n_views % len(TILTS_DEG)], (0.0, 0.0)]
     chosen = None

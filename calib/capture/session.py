@@ -21,6 +21,7 @@ import mrcal
 import numpy as np
 
 from calib.boards import BoardSpec
+from calib.capture.candidates import best_candidate
 from calib.capture.frame_checks import FrameLimits, edge_blur_px, pose_change, seen_fraction
 from calib.capture.next_pose import choose, from_coverage, from_guidance
 from calib.config import CalibrationConfig
@@ -199,16 +200,26 @@ class CaptureCamera:
         if q is not None and self.extras is not None and self.solution is not None:
             gate = (self.config.gates or DEFAULT_GATES).get("coverage")
             need_cov = gate is not None and q["coverage"] < gate
-            best = choose(self.extras.get("next_view_candidates") or [], self.solution.lensmodel,
-                          self.solution.intrinsics, self.board, self.imagersize,
-                          np.asarray(self.extras["coverage_counts"]), need_cov,
-                          [v.corners_px for v in self.views], 1.5 * self.limits.min_pose_change)
+            held = [v.corners_px for v in self.views]
+            counts = np.asarray(self.extras["coverage_counts"])
+            ctx = self.extras.get("uncertainty_context")
+            best = None
+            if ctx is not None:
+                best = best_candidate(ctx, self.board, float(q["s_px"]) ** 2, int(q["nu"]), q["working_distance_m"],
+                                      float(q["alpha"]), held, 1.5 * self.limits.min_pose_change, counts, need_cov)
+            if best is None:
+                best = choose(self.extras.get("next_view_candidates") or [], self.solution.lensmodel,
+                              self.solution.intrinsics, self.board, self.imagersize, counts, need_cov,
+                              held, 1.5 * self.limits.min_pose_change)
             if best is not None:
                 return from_guidance(best, self.solution.lensmodel, self.solution.intrinsics, self.board)
+        # one view cannot fix a focal length: a ~64 deg lens until two can
         f = (estimate_focal_px(observations_array(self.views, self.board), self.board, self.imagersize)
-             if self.views else 0.8 * self.imagersize[0])
+             if len(self.views) >= 2 else 0.8 * self.imagersize[0])
+        widths = [float(np.linalg.norm(v.corners_px[self.board.cols - 1] - v.corners_px[0])) for v in self.views
+                  if np.all(np.isfinite(v.corners_px[[0, self.board.cols - 1]]))]
         return from_coverage(corners, len(self.views), self.imagersize, self.board, f,
-                             self.config.working_distance_m)
+                             float(np.median(widths)) if widths else None)
 
 
 @dataclass

@@ -39,6 +39,7 @@ extras (numpy, for the report):
     "coverage_hull_px":             (K, 2) convex hull of all corners
     "corners_px":                   (M, 2) all inlier corners
     "next_view_candidates":         list of dicts, best first
+    "uncertainty_context":          the UncertaintyContext of the solve
 """
 from __future__ import annotations
 
@@ -122,6 +123,7 @@ def assess_camera(solution: CameraSolution, observations: list[ViewObservation],
                       prediction_roi_mask=mask_p)
         nv, cands = next_view(ctx, board, fit.s2_px2, fit.nu, wd, alpha, roi_mask=mask_p)
         extras["next_view_candidates"] = cands
+        extras["uncertainty_context"] = ctx  # for callers ranking their own what-if views
 
     region = compute_valid_region(solution.model, oi)
     if region.contour_px is not None and solution.model is not None:
