@@ -220,15 +220,117 @@ def main() -> None:
         part_latency()
 
 
+REPLAY_CONFIGS = {
+    "default gates": {},
+    "loose gates": {"gates": {"mpe_px": 2.0, "alpha": 0.05, "uncertainty_px_at_working_distance": 1.0,
+                              "coverage": 0.6}},
+}
+
+
+def agreement(m_done: mrcal.cameramodel, m_all: mrcal.cameramodel, distance_m: float) -> tuple[float, float, float]:
+    """(fraction of a 16-wide grid over the imager where |projection_diff| <=
+    2 x the combined worst-direction stdev, median diff px, median combined
+    stdev px), at distance_m."""
+    difflen, q, *_ = mrcal.projection_diff([m_done, m_all], gridn_width=16, distance=distance_m,
+                                           use_uncertainties=True)
+    comb = np.zeros_like(difflen)
+    for m in (m_done, m_all):
+        v = mrcal.unproject(q, *m.intrinsics(), normalize=True) * distance_m
+        comb = comb + mrcal.projection_uncertainty(v, m, what="worstdirection-stdev") ** 2
+    comb = np.sqrt(comb)
+    return float(np.mean(difflen <= 2 * comb)), float(np.median(difflen)), float(np.median(comb))
+
+
 def part_replay() -> None:
-    raise NotImplementedError
+    from calib.mono.mrcal_solve import calibrate_mrcal
+    from calib.testing.datasets import SETS, image_files, load_set, read_gray
+
+    root = datasets_root()
+    print(f"== real replay: each set of {root} frame by frame in file order (mrcal, LENSMODEL_OPENCV8); "
+          "done = the session's verdict passed; agreement of the calibration from the frames up to done with "
+          "the one from all frames: share of the imager where |projection_diff| <= 2 x combined stdev")
+    for label, extra in REPLAY_CONFIGS.items():
+        print(f"-- {label}: {extra.get('gates', 'mpe 0.5, alpha 0.05, uncertainty 0.3, coverage 0.9')}")
+        for key, (_folder, _glob, board_s) in SETS.items():
+            t0 = time.perf_counter()
+            try:
+                obs, board, grays = load_set(root, key)
+            except FileNotFoundError:
+                print(f"{key:17s} missing")
+                continue
+            by_name = {o.name: o for o in obs}
+            cfg = CalibrationConfig(board=board_s, **extra)
+            s = CaptureSession(cfg)
+            files = image_files(root, key)
+            done_at = None
+            for k, p in enumerate(files, start=1):
+                v = by_name.get(p.name)
+                if v is None:  # not detected: the session sees a frame without a board
+                    g = read_gray(p)
+                    s.add_views([ViewObservation(p.name, (g.shape[1], g.shape[0]), None, "board not detected")])
+                else:
+                    s.add_views([v], [grays[p.name]])
+                if s.done:
+                    done_at = k
+                    break
+            st = s.state()
+            cam = s.cameras[0]
+            line = (f"{key:17s} {len(files):3d} frames: "
+                    + (f"done at frame {done_at} ({st['views']} views)" if done_at else
+                       f"never done ({st['views']} views; MPE {st['mpe_px'] or float('nan'):.2f} px, "
+                       f"uncertainty {st['uncertainty_px'] or float('nan'):.2f} px, coverage "
+                       f"{st['coverage'] or 0:.2f})"))
+            if done_at and cam.solution is not None and cam.imagersize is not None:
+                try:
+                    sol_all = calibrate_mrcal(obs, board, cfg.lensmodel, cam.imagersize)
+                    wd = cam.quality["working_distance_m"] if cam.quality else 1.0
+                    frac, med_d, med_u = agreement(cam.solution.model, sol_all.model, wd)
+                    line += (f"; vs all {len(obs)} views: within 2 sigma on {frac:.0%} of the imager "
+                             f"(median diff {med_d:.3f} px, combined stdev {med_u:.3f} px)")
+                except Exception as e:  # noqa: BLE001 - a bench line, not a failure of the run
+                    line += f"; comparison failed: {e}"
+            print(line + f"  [{time.perf_counter() - t0:.0f} s]", flush=True)
 
 
 def part_latency() -> None:
-    raise NotImplementedError
+    import copy
 
+    from calib.testing.synthetic import board_poses
 
-_ = (render_view, ray_grid, datasets_root)
+    print("== latency: per-frame answer (detection + checks + warm solve + assessment + next pose), rendered "
+          f"frames of a known {LENSMODEL.replace('OPENCV4', 'OPENCV8')} camera, board {BOARD}; 12 trial frames "
+          "at each point, each answered from the same held views")
+    board = parse_board(BOARD)
+    for size in ((640, 480), (1920, 1080)):
+        model = truth_model("LENSMODEL_OPENCV8", size)
+        rt = board_poses(model, board, 60, seed=7)
+        rays = ray_grid(model)
+        frames = [render_view(model, board, rt[i], 100 + i, rays=rays)[0] for i in range(len(rt))]
+        s = CaptureSession(CalibrationConfig(board=BOARD))
+        it = iter(range(len(frames)))
+        for target in (10, 30):
+            for i in it:
+                s.add_frame([f"f{i:03d}.png"], [frames[i]])
+                if s.views >= target:
+                    break
+            trials = [j for j in range(len(frames) - 12, len(frames))]
+            answer, detect, solve = [], [], []
+            for j in trials:
+                s2 = copy.deepcopy(s)
+                t0 = time.perf_counter()
+                a = s2.add_frame([f"t{j:03d}.png"], [frames[j]])
+                s2.state()
+                answer.append(1e3 * (time.perf_counter() - t0))
+                detect.append(s2.cameras[0].timings_ms.get("detect", np.nan))
+                if a.accepted:
+                    solve.append(answer[-1] - detect[-1])
+            solve_a = np.array(solve) if solve else np.array([np.nan])
+            print(f"{size[0]}x{size[1]} at {s.views} views: answer p50 {np.percentile(answer, 50):.0f} ms, "
+                  f"p95 {np.percentile(answer, 95):.0f} ms; detection p50 {np.nanpercentile(detect, 50):.0f} ms, "
+                  f"p95 {np.nanpercentile(detect, 95):.0f} ms; answer minus detection (accepted frames, "
+                  f"{len(solve)}) p50 {np.percentile(solve_a, 50):.0f} ms, p95 {np.percentile(solve_a, 95):.0f} ms "
+                  "(target p95 < 150 ms)", flush=True)
+
 
 if __name__ == "__main__":
     main()

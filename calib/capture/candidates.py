@@ -9,11 +9,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import mrcal
 import numpy as np
 
 from calib.boards import BoardSpec
-from calib.capture.frame_checks import pose_change
-from calib.capture.next_pose import board_pixels, fits, new_cells, pose_through
+from calib.capture.frame_checks import pose_changes
+from calib.capture.next_pose import MARGIN, new_cells
 from calib.quality.guidance import REGION_NAMES, TILTS_DEG, _view_information
 from calib.quality.prediction import grid_gradients, student_beta, surface_from_gradients
 from calib.quality.uncertainty import UncertaintyContext
@@ -21,7 +22,7 @@ from calib.quality.uncertainty import UncertaintyContext
 FRACTIONS = (0.12, 0.31, 0.5, 0.69, 0.88)
 TILTS = [*TILTS_DEG, (25.0, 25.0), (25.0, -25.0), (-25.0, 25.0), (-25.0, -25.0)]
 DISTANCE_FACTORS = (1.0, 0.8)
-MAX_RANKED = 60  # what-if updates per frame (each ~1 ms)
+MAX_RANKED = 40  # what-if updates per frame (each ~1 ms)
 GRID_N = 13
 
 
@@ -36,17 +37,34 @@ def best_candidate(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu:
     if ctx.istate_intrinsics is None or ctx.n_intr_state == 0:
         return None
     w, h = ctx.imagersize
+    # every candidate pose at once: centres x distances x tilts
+    specs = [(fx, fy, k, tx, ty) for fy in FRACTIONS for fx in FRACTIONS for k in DISTANCE_FACTORS
+             for tx, ty in TILTS]
+    qc = np.array([[fx * (w - 1), fy * (h - 1)] for fx, fy, *_ in specs])
+    v = mrcal.unproject(qc, ctx.lensmodel, ctx.intrinsics, normalize=True)  # (C, 3)
+    dist = np.array([k * distance_m for _, _, k, _, _ in specs])
+    R = {t: mrcal.R_from_r(np.array([0.0, np.radians(t[1]), 0.0])) @ mrcal.R_from_r(np.array([np.radians(t[0]), 0, 0]))
+         for t in TILTS}
+    Rs = np.array([R[(tx, ty)] for *_, tx, ty in specs])  # (C, 3, 3)
+    local = np.array([(board.cols - 1) * board.square_m / 2, (board.rows - 1) * board.square_m / 2, 0.0])
+    t = v * dist[:, None] - Rs @ local
+    pb = board.object_points()
+    p_cam = np.einsum("cij,nj->cni", Rs, pb) + t[:, None, :]  # (C, N, 3)
+    q = mrcal.project(p_cam, ctx.lensmodel, ctx.intrinsics)  # (C, N, 2)
+    mx, my = MARGIN * w, MARGIN * h
+    ok = (np.all(np.isfinite(q), axis=(1, 2)) & np.all(p_cam[..., 2] > 0, axis=1)
+          & np.all((q[..., 0] >= mx) & (q[..., 0] <= w - mx) & (q[..., 1] >= my) & (q[..., 1] <= h - my), axis=1))
+    if held and ok.any():
+        # on 9 corners spread over the board: the same mean displacement to
+        # within a few %, at 1/8 of the cost
+        sub = np.unique(np.linspace(0, q.shape[1] - 1, 9).round().astype(int))
+        idx = np.flatnonzero(ok)
+        ok[idx] = pose_changes(q[idx][:, sub], np.array(held)[:, sub], (w, h)) >= min_pose_change
     feasible = []
-    for fy in FRACTIONS:
-        for fx in FRACTIONS:
-            qc = np.array([fx * (w - 1), fy * (h - 1)])
-            for k in DISTANCE_FACTORS:
-                for tx, ty in TILTS:
-                    rt = pose_through(ctx.lensmodel, ctx.intrinsics, board, qc, k * distance_m, tx, ty)
-                    q = board_pixels(rt, ctx.lensmodel, ctx.intrinsics, board)
-                    if not fits(q, (w, h)) or (held and pose_change(q, held, (w, h)) < min_pose_change):
-                        continue
-                    feasible.append((-new_cells(q, counts, (w, h)) if need_coverage else 0, fx, fy, k, tx, ty, qc, rt))
+    for i in np.flatnonzero(ok):
+        fx, fy, k, tx, ty = specs[i]
+        rt = np.r_[mrcal.r_from_R(Rs[i]), t[i]]
+        feasible.append((-new_cells(q[i], counts, (w, h)) if need_coverage else 0, fx, fy, k, tx, ty, qc[i], rt))
     if not feasible:
         return None
     # the most new cells first; a deterministic spread over the rest

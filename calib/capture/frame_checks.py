@@ -75,3 +75,17 @@ def pose_change(corners: np.ndarray, held: list[np.ndarray], imagersize: tuple[i
         d = float(np.mean(np.linalg.norm(corners[both] - other[both], axis=1))) / diag
         best = min(best, d)
     return best
+
+
+def pose_changes(candidates: np.ndarray, held: np.ndarray, imagersize: tuple[int, int]) -> np.ndarray:
+    """:func:`pose_change` of many candidate corner sets at once: (C,)
+    from candidates (C, N, 2) and held views (H, N, 2) (inf when H = 0 or
+    no held view shares 4 corners with a candidate)."""
+    if len(held) == 0:
+        return np.full(len(candidates), np.inf)
+    diag = float(np.hypot(*imagersize))
+    both = np.isfinite(candidates[:, None, :, 0]) & np.isfinite(held[None, :, :, 0])  # (C, H, N)
+    d = np.linalg.norm(np.nan_to_num(candidates[:, None]) - np.nan_to_num(held[None]), axis=-1)  # (C, H, N)
+    n = both.sum(axis=-1)
+    mean = np.where(n >= 4, (d * both).sum(axis=-1) / np.maximum(n, 1), np.inf) / diag
+    return mean.min(axis=1)

@@ -68,6 +68,8 @@ class CaptureCamera:
     quality: dict[str, Any] | None = None
     extras: dict[str, Any] | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
+    _next_pose: dict[str, Any] | None = field(default=None, repr=False)
+    _next_pose_key: tuple | None = field(default=None, repr=False)
 
     def check(self, name: str, gray: np.ndarray) -> FrameCheck:
         """Detect and check one image (uint8 (H, W)); does not change the camera."""
@@ -133,7 +135,7 @@ class CaptureCamera:
                                   seed=self.config.seed)
         t1 = time.perf_counter()
         self.solution = sol
-        self.quality, self.extras = assess_camera(sol, self.views, self.board, self.config)
+        self.quality, self.extras = assess_camera(sol, self.views, self.board, self.config, guidance=False)
         t2 = time.perf_counter()
         self.timings_ms.update(solve=1e3 * (t1 - t0), assess=1e3 * (t2 - t1))
 
@@ -148,7 +150,9 @@ class CaptureCamera:
             rts.append(np.asarray(rt, float) if rt is not None else self._pnp(v, prev))
         inputs, weights = refine_mrcal(self.views, self.board, self.imagersize, prev.intrinsics, np.array(rts),
                                        [prev.lensmodel], seed=self.config.seed)
-        return solution_from_inputs(inputs, weights, self.views, self.board, self.imagersize)
+        sol = solution_from_inputs(inputs, weights, self.views, self.board, self.imagersize)
+        sol.extra["optimization_inputs"] = inputs  # spares assess_camera decoding the model's copy
+        return sol
 
     def _pnp(self, view: ViewObservation, sol: CameraSolution) -> np.ndarray:
         """(6,) rt_cam_board of a view through the solution's lens model."""
@@ -194,6 +198,14 @@ class CaptureCamera:
         }
 
     def next_pose(self, corners: np.ndarray) -> dict[str, Any] | None:
+        """The pose to ask for next (calib.capture.next_pose), cached until
+        the held views or the solution change."""
+        key = (len(self.views), id(self.solution), self.imagersize)
+        if self._next_pose_key != key:
+            self._next_pose, self._next_pose_key = self._compute_next_pose(corners), key
+        return self._next_pose
+
+    def _compute_next_pose(self, corners: np.ndarray) -> dict[str, Any] | None:
         if self.imagersize is None:
             return None
         q = self.quality
@@ -254,12 +266,14 @@ class CaptureSession:
         checks = [cam.check(n, g) for cam, n, g in zip(self.cameras, names, grays, strict=True)]
         return self._decide(checks, t0)
 
-    def add_views(self, views: list[ViewObservation]) -> FrameAnswer:
-        """One frame given as detected views (one per camera; no blur check)."""
+    def add_views(self, views: list[ViewObservation], grays: list[np.ndarray] | None = None) -> FrameAnswer:
+        """One frame given as detected views (one per camera); the blur check
+        runs when their images ``grays`` are given."""
         if len(views) != len(self.cameras):
             raise ValueError(f"expected {len(self.cameras)} view(s), got {len(views)}")
         t0 = time.perf_counter()
-        return self._decide([cam.check_view(v) for cam, v in zip(self.cameras, views, strict=True)], t0)
+        gs: list[np.ndarray | None] = list(grays) if grays is not None else [None] * len(views)
+        return self._decide([cam.check_view(v, g) for cam, v, g in zip(self.cameras, views, gs, strict=True)], t0)
 
     def _decide(self, checks: list[FrameCheck], t0: float) -> FrameAnswer:
         self.frames += 1

@@ -71,12 +71,14 @@ def median_board_distance(solution: CameraSolution, board: BoardSpec) -> float |
 
 
 def assess_camera(solution: CameraSolution, observations: list[ViewObservation], board: BoardSpec,
-                  config: CalibrationConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+                  config: CalibrationConfig, *, guidance: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
     """Quality figures and verdict of one calibrated camera (module docstring).
 
     Side effect: the valid-intrinsics region is set on ``solution.model``
     (when computed), so every .cameramodel written from it carries it.
-    Raises ConfigError when the ROI does not fit the image (a polygon)."""
+    Raises ConfigError when the ROI does not fit the image (a polygon).
+    guidance=False skips the next-view ranking (a caller ranking its own
+    candidates from extras["uncertainty_context"])."""
     gates = dict(config.gates) if config.gates else dict(DEFAULT_GATES)
     # the prediction band's level (the MPE is its half-width); the alpha gate's
     # threshold is the chi2 test's significance level, a separate figure
@@ -121,8 +123,11 @@ def assess_camera(solution: CameraSolution, observations: list[ViewObservation],
         extras.update(uncertainty_working_distance=u_wd, uncertainty_infinity=u_inf, uncertainty_grid_px=qg,
                       prediction_surface=surf, prediction_grid_px=qp, uncertainty_roi_mask=mask_u,
                       prediction_roi_mask=mask_p)
-        nv, cands = next_view(ctx, board, fit.s2_px2, fit.nu, wd, alpha, roi_mask=mask_p)
-        extras["next_view_candidates"] = cands
+        if guidance:
+            nv, cands = next_view(ctx, board, fit.s2_px2, fit.nu, wd, alpha, roi_mask=mask_p)
+            extras["next_view_candidates"] = cands
+        else:
+            nv = {"available": False, "reason": "not asked for"}
         extras["uncertainty_context"] = ctx  # for callers ranking their own what-if views
 
     region = compute_valid_region(solution.model, oi)
