@@ -1,0 +1,98 @@
+"""calib.capture on known truth: the frame checks measure what they claim,
+the warm incremental solve lands where a cold solve of the same views does,
+and the next pose asked for is one the operator can show."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from calib.boards import parse_board
+from calib.capture.frame_checks import FrameLimits, edge_blur_px, pose_change, pose_changes
+from calib.capture.next_pose import fits
+from calib.capture.session import CaptureSession
+from calib.config import CalibrationConfig
+from calib.mono.mrcal_solve import calibrate_mrcal
+from calib.testing.synthetic import board_poses, render_view, synthetic_views, truth_model
+from calib.types import ViewObservation
+
+BOARD = "chessboard:10x7:0.03"
+
+
+def test_edge_blur_measures_the_gaussian_applied() -> None:
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV4", (1280, 960))
+    rt = board_poses(model, board, 1, seed=2)[0]
+    img, q = render_view(model, board, rt, 1, blur_sigma_px=0.0, noise_grey=0.5)
+    sharp = edge_blur_px(img, q)
+    assert sharp < 1.2  # the measure's floor (the 3x3 Sobel) is ~0.8 px
+    for sigma in (2.0, 3.0, 4.0):
+        b = edge_blur_px(cv2.GaussianBlur(img, (0, 0), sigma), q)
+        # the floor adds in quadrature
+        assert b == pytest.approx(np.hypot(sigma, sharp), rel=0.2), (sigma, b)
+
+
+def test_partial_and_too_close_are_refused() -> None:
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV4", (640, 480))
+    views, _ = synthetic_views(model, board, 3, seed=4, noise_px=0.1)
+    s = CaptureSession(CalibrationConfig(board=BOARD), FrameLimits(min_corner_fraction=0.5, min_pose_change=0.03))
+    assert s.add_views([views[0]]).accepted
+    shifted = ViewObservation("near", views[0].imagersize, views[0].corners_px + 5.0)  # 5 px = 0.6 % of the diagonal
+    a = s.add_views([shifted])
+    assert not a.accepted and a.reason == "too_close"
+    assert a.checks[0].pose_change == pytest.approx(np.hypot(5, 5) / np.hypot(640, 480), rel=1e-9)
+    half = views[1].corners_px.copy()
+    half[: board.n_corners * 6 // 10] = np.nan
+    a = s.add_views([ViewObservation("half", views[1].imagersize, half)])
+    assert not a.accepted and a.reason == "partial" and a.checks[0].seen == pytest.approx(0.4, abs=0.02)
+    assert s.add_views([views[1]]).accepted and s.views == 2
+    assert s.state()["rejected"] == {"too_close": 1, "partial": 1}
+
+
+def test_pose_changes_vectorised_equals_pose_change() -> None:
+    rng = np.random.default_rng(0)
+    held = rng.uniform(0, 600, (5, 70, 2))
+    held[1, :10] = np.nan
+    cands = rng.uniform(0, 600, (7, 70, 2))
+    cands[2, 5:20] = np.nan
+    want = [pose_change(c, list(held), (640, 480)) for c in cands]
+    np.testing.assert_allclose(pose_changes(cands, held, (640, 480)), want, rtol=1e-12)
+
+
+def test_warm_incremental_solve_matches_cold_solve() -> None:
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 14, seed=5, noise_px=0.2)
+    s = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"}))
+    for v in views:
+        s.add_views([v])
+    held = s.cameras[0].views
+    assert s.views == len(held) >= 12  # random poses: one may be refused as too close
+    warm = s.cameras[0].solution
+    cold = calibrate_mrcal(held, board, "LENSMODEL_OPENCV8", (640, 480))
+    # the same optimum: focal and centre agree far inside their uncertainty (~1 px here)
+    np.testing.assert_allclose(warm.intrinsics[:4], cold.intrinsics[:4], atol=0.05)
+    assert warm.rms_px == pytest.approx(cold.rms_px, rel=1e-3)
+    true = model.intrinsics()[1]
+    assert abs(warm.intrinsics[0] / true[0] - 1) < 0.01
+
+
+def test_next_pose_fits_the_image_and_is_new() -> None:
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV4", (640, 480))
+    views, _ = synthetic_views(model, board, 8, seed=6, noise_px=0.1)
+    s = CaptureSession(CalibrationConfig(board=BOARD, lensmodel="LENSMODEL_OPENCV4"))
+    for v in views:
+        s.add_views([v])
+        np_ = s.state()["next_pose"]
+        assert np_ is not None and len(np_["outline_px"]) == 4
+        assert fits(np.array(np_["outline_px"]), (640, 480))
+    assert np_["source"] == "guidance" and np_["predicted_mpe_px"] < np_["current_mpe_px"]
+    # the board at the proposed pose, seen through the current model: whole, and not a held pose
+    from calib.capture.next_pose import board_pixels
+
+    sol = s.cameras[0].solution
+    q = board_pixels(np.array(np_["rt_cam_board"]), sol.lensmodel, sol.intrinsics, board)
+    assert fits(q, (640, 480), margin=0.0)
+    assert pose_change(q, [v.corners_px for v in s.cameras[0].views], (640, 480)) >= 0.03
