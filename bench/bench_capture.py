@@ -139,16 +139,15 @@ def random_pose(model, board, rng: np.random.Generator) -> np.ndarray:
                    rng.uniform(-40, 40))
 
 
-def true_error_px(model, sol_intrinsics: np.ndarray, lensmodel: str) -> tuple[float, float]:
-    """(RMS, max) px over a 32 x 24 grid of the imager: a true observation
-    direction projected through the estimate vs through the truth (at
-    infinity: intrinsics only)."""
-    w, h = IMAGER
-    g = np.stack(np.meshgrid(np.linspace(0, w - 1, 32), np.linspace(0, h - 1, 24)), -1).reshape(-1, 2)
-    lm, intr = model.intrinsics()
-    v = mrcal.unproject(g, lm, intr)
-    d = np.linalg.norm(mrcal.project(v, lensmodel, sol_intrinsics) - g, axis=1)
-    return float(np.sqrt(np.mean(d * d))), float(d.max())
+def true_error_px(model, est: mrcal.cameramodel) -> tuple[float, float]:
+    """(RMS, max) px of mrcal.projection_diff(estimate, truth) over a 32-wide
+    grid of the imager at the working distance (the implied rotation fitted,
+    as mrcal compares models: a principal-point shift a rotation of the
+    camera explains is no error)."""
+    truth = mrcal.cameramodel(intrinsics=model.intrinsics(), imagersize=model.imagersize())
+    difflen, *_ = mrcal.projection_diff([mrcal.cameramodel(intrinsics=est.intrinsics(), imagersize=est.imagersize()),
+                                         truth], gridn_width=32, distance=WORKING_DISTANCE_M, use_uncertainties=False)
+    return float(np.sqrt(np.mean(difflen ** 2))), float(np.max(difflen))
 
 
 def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
@@ -175,10 +174,10 @@ def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
         if state["done"]:
             sol = s.cameras[0].solution
             assert sol is not None
-            rms_e, max_e = true_error_px(model, sol.intrinsics, sol.lensmodel)
+            rms_e, max_e = true_error_px(model, sol.model)
             return {"frames": k + 1, "views": s.views, "done": True, "err_rms": rms_e, "err_max": max_e}
     sol = s.cameras[0].solution
-    rms_e, max_e = true_error_px(model, sol.intrinsics, sol.lensmodel) if sol is not None else (np.nan, np.nan)
+    rms_e, max_e = true_error_px(model, sol.model) if sol is not None else (np.nan, np.nan)
     return {"frames": max_frames, "views": s.views, "done": False, "err_rms": rms_e, "err_max": max_e}
 
 
