@@ -17,7 +17,8 @@ from calib.capture.frame_checks import pose_changes
 from calib.capture.next_pose import MARGIN, new_cells
 from calib.quality.guidance import REGION_NAMES, TILTS_DEG, _view_information
 from calib.quality.prediction import grid_gradients, student_beta, surface_from_gradients
-from calib.quality.uncertainty import UncertaintyContext
+from calib.quality.uncertainty import UncertaintyContext, image_grid
+from calib.roi import roi_mask
 
 FRACTIONS = (0.12, 0.31, 0.5, 0.69, 0.88)
 TILTS = [*TILTS_DEG, (25.0, 25.0), (25.0, -25.0), (-25.0, 25.0), (-25.0, -25.0)]
@@ -28,12 +29,14 @@ GRID_N = 13
 
 def best_candidate(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu: int, distance_m: float,
                    alpha: float, held: list[np.ndarray], min_pose_change: float, counts: np.ndarray,
-                   need_coverage: bool) -> dict[str, Any] | None:
+                   need_coverage: bool, roi: Any = None) -> dict[str, Any] | None:
     """The view to show next (as guidance's candidate dicts, plus
     rt_cam_board), or None when no candidate is feasible.
 
     held: the held views' corners (N, 2) px; counts: (ny, nx) coverage
-    counts; need_coverage: rank by new coverage cells first (ties: MPE)."""
+    counts; need_coverage: rank by new coverage cells first (ties: MPE);
+    roi: the config's region of interest (calib.roi; None = the whole
+    image): the MPE ranked is its maximum over the ROI, as the verdict's."""
     if ctx.istate_intrinsics is None or ctx.n_intr_state == 0:
         return None
     w, h = ctx.imagersize
@@ -77,6 +80,10 @@ def best_candidate(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu:
     r0 = ctx.cov_info_r
     pse, ese = r0[:, :ni], r0[:ni, :ni]
     yg = grid_gradients(ctx, distance_m, GRID_N)
+    inside = roi_mask(roi, (w, h), image_grid((w, h), GRID_N, GRID_N))
+    if not inside.any():
+        return None
+    yg = yg[inside]
     beta = student_beta(alpha, nu)
     base = float(np.nanmax(surface_from_gradients(yg, r0, s2_px2, beta)))
     best, best_key = None, None
@@ -88,9 +95,10 @@ def best_candidate(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu:
             r_new = r0 - pse @ di @ np.linalg.solve(np.eye(ni) + ese @ di, pse.T)
         except np.linalg.LinAlgError:
             continue
-        m = float(np.nanmax(surface_from_gradients(yg, r_new, s2_px2, beta)))
-        if not np.isfinite(m):
+        surf = surface_from_gradients(yg, r_new, s2_px2, beta)
+        if not np.isfinite(surf).any():
             continue
+        m = float(np.nanmax(surf))
         key = (cells, m)
         if best_key is None or key < best_key:
             ix, iy = min(int(fx * 3), 2), min(int(fy * 3), 2)

@@ -218,7 +218,8 @@ class CaptureCamera:
             best = None
             if ctx is not None:
                 best = best_candidate(ctx, self.board, float(q["s_px"]) ** 2, int(q["nu"]), q["working_distance_m"],
-                                      float(q["alpha"]), held, 1.5 * self.limits.min_pose_change, counts, need_cov)
+                                      float(q["alpha"]), held, 1.5 * self.limits.min_pose_change, counts, need_cov,
+                                      self.config.roi)
             if best is None:
                 best = choose(self.extras.get("next_view_candidates") or [], self.solution.lensmodel,
                               self.solution.intrinsics, self.board, self.imagersize, counts, need_cov,
