@@ -13,17 +13,17 @@ import anyio
 import numpy as np
 from fastapi import APIRouter, Body, Header, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from calib.capture.frame_checks import FrameLimits
-from calib.config import CalibrationConfig
 from calib.errors import ImageError
 from calib.io.images import decode_gray
 from service.auth import Principal, ReadKey, SubmitKey, check_station_claim
 from service.capture_sessions import API, SessionRegistry, new_solver, session_state, session_view
 from service.deps import BlobsDep, ConnDep, SettingsDep
 from service.errors import ApiError, ErrorResponse, not_found
+from service.job_config import resolve_config
 from service.settings import Settings
 from service.strict_query import STRICT_QUERY
 from service.upload import fsync_file, receive_multipart
@@ -95,19 +95,12 @@ def create(request: Request, conn: ConnDep, settings: SettingsDep, principal: Su
            body: Annotated[NewSession, Body()]) -> JSONResponse:
     """Body: ``{"config": CalibrationConfig, "capture": {limits}}``; mono or
     stereo by ``config.mode``. Answers 201 with the session and its first state."""
+    explicit = dict(body.config or {})
     if body.profile is not None:
-        raise ApiError(422, "unknown_profile", f"profile {body.profile!r} is not known on this server; "
-                       "send a config", {"profile": body.profile})
-    if body.config is None:
-        raise ApiError(422, "invalid_config", "send a 'config' (calibration config)")
-    check_station_claim(principal, json.dumps(body.config))
-    try:
-        config = CalibrationConfig.model_validate(body.config)
-    except ValidationError as e:
-        errors = json.loads(e.json(include_url=False, include_context=False))
-        first = errors[0] if errors else {}
-        where = ".".join(str(p) for p in first.get("loc", [])) or "config"
-        raise ApiError(422, "invalid_config", f"config.{where}: {first.get('msg', 'invalid')}", errors) from None
+        explicit["profile"] = body.profile
+    check_station_claim(principal, json.dumps(explicit))
+    # the same resolution as a submitted job: the profile's keys, the request's on top
+    config = resolve_config(conn, explicit, principal.profile)
     if config.backend != "mrcal":
         raise ApiError(422, "invalid_config", "capture sessions solve with the mrcal backend (the uncertainty "
                        "and next-pose guidance need its covariance)")

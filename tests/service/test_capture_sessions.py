@@ -250,3 +250,16 @@ def test_operator_page_in_headless_chromium(server: Server, datasets: Path, arti
     assert got["cells"] == 100 and got["filled"] == sum(v > 0 for row in counts for v in row) > 10
     assert got["gates"] == ["pass" if g["pass"] else "fail" for g in state["verdict"]["gates"]]
     assert got["done"] == "none"  # the session has not passed yet
+
+
+def test_session_from_a_profile(server: Server) -> None:
+    with server.client() as c:
+        r = c.post("/api/v1/profiles", json={"name": "capture-line", "config": CONFIG})
+        assert r.status_code in (200, 201), r.text
+        r = c.post("/api/v1/sessions", json={"profile": "capture-line"})
+        assert r.status_code == 201, r.text
+        s = r.json()
+        assert s["config"]["lensmodel"] == "LENSMODEL_OPENCV4" and s["config"]["gates"] == CONFIG["gates"]
+        assert str(s["config"].get("profile", "")).startswith("capture-line")
+        assert_error_shape(c.post("/api/v1/sessions", json={"profile": "no-such-profile", "config": {"board": BOARD}}),
+                           422, "unknown_profile")
