@@ -10,11 +10,13 @@ from contextlib import asynccontextmanager
 import anyio
 from fastapi import FastAPI
 
+from service.capture_sessions import SessionRegistry
 from service.console.pages import router as console_router
 from service.errors import install_error_handlers
 from service.routes import (
     batches,
     calibrations,
+    capture_page,
     docs,
     fleet,
     followups,
@@ -23,6 +25,7 @@ from service.routes import (
     profiles,
     report_link,
     reports,
+    sessions,
     stereo_exports,
 )
 from service.settings import Settings
@@ -53,6 +56,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   lifespan=lifespan)
     app.state.settings = settings
     app.state.blobs = blobs
+    app.state.capture_sessions = SessionRegistry()
     install_error_handlers(app)
     app.include_router(health.router)
     app.include_router(docs.router)
@@ -66,6 +70,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(fleet.router)
     app.include_router(batches.router)
     app.include_router(console_router)
+    app.include_router(sessions.router)
+    app.include_router(capture_page.router)
     return app
 
 
