@@ -10,6 +10,7 @@ from contextlib import asynccontextmanager
 import anyio
 from fastapi import FastAPI
 
+from service.body_limits import BodyLimits
 from service.errors import install_error_handlers
 from service.routes import calibrations, docs, followups, health, models, report_link, reports, stereo_exports
 from service.settings import Settings
@@ -41,6 +42,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.blobs = blobs
     install_error_handlers(app)
+    app.add_middleware(BodyLimits, max_json_bytes=settings.max_json_bytes, auth_on=settings.auth == "on")
     app.include_router(health.router)
     app.include_router(docs.router)
     app.include_router(calibrations.router)

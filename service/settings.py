@@ -22,6 +22,8 @@ class Settings(BaseSettings):
     max_file_bytes: int = Field(256 * 1024**2, ge=1024, description="Largest accepted single file in bytes (413).")
     max_files: int = Field(2000, ge=1, description="Most files accepted in one upload.")
     max_config_bytes: int = Field(1024**2, ge=1024, description="Largest `config` form field in bytes.")
+    max_json_bytes: int = Field(1024**2, ge=1024, description="Largest non-multipart request body (JSON, "
+                                "url-encoded) in bytes; larger answers 413 before it is read.")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

@@ -17,8 +17,9 @@ from typing import Any
 from urllib.parse import parse_qs
 
 from fastapi import APIRouter, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from service.auth import ReadKey, SubmitKey, visible_job
@@ -46,10 +47,46 @@ def _accepted(job_id: str) -> JSONResponse:
 
 
 @router.post("/{job_id}/rerun", status_code=202, response_model=Accepted, responses=_ERRORS,
+             openapi_extra={"requestBody": {"required": False, "content": {"application/json": {
+                 "schema": RerunRequest.model_json_schema()}}}},
              summary="Re-run a stored calibration with changed options (no upload, no re-detection)")
-def rerun(job_id: str, body: RerunRequest, conn: ConnDep, settings: SettingsDep, principal: SubmitKey) -> JSONResponse:
-    parent = visible_job(conn, job_id, principal)
-    return _accepted(submit_rerun(conn, parent, body.config, max_attempts=settings.max_attempts))
+async def rerun(job_id: str, request: Request, settings: SettingsDep, principal: SubmitKey) -> JSONResponse:
+    """The key is checked (by the dependency) before the body is read; the
+    body is read up to ``max_json_bytes`` (413 past it)."""
+    raw = await read_json_body(request, settings.max_json_bytes)
+    try:
+        body = RerunRequest.model_validate_json(raw or b"{}")
+    except ValidationError as e:
+        raise RequestValidationError(e.errors(include_url=False)) from None
+
+    def work() -> str:
+        conn = connect(settings.db_file)
+        try:
+            parent = visible_job(conn, job_id, principal)
+            return submit_rerun(conn, parent, body.config, max_attempts=settings.max_attempts)
+        finally:
+            conn.close()
+
+    return _accepted(await run_in_threadpool(work))
+
+
+async def read_json_body(request: Request, limit: int) -> bytes:
+    """The request body (JSON or none), at most ``limit`` bytes: 413 past it,
+    415 for another media type."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise ApiError(413, "payload_too_large", f"request body exceeds the limit of {limit} bytes",
+                       {"max_json_bytes": limit}, headers={"Connection": "close"})
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > limit:
+            raise ApiError(413, "payload_too_large", f"request body exceeds the limit of {limit} bytes",
+                           {"max_json_bytes": limit}, headers={"Connection": "close"})
+    if body.strip() and ctype not in ("application/json", ""):
+        raise ApiError(415, "unsupported_media_type", "expected an application/json body")
+    return bytes(body)
 
 
 def _multipart_body(files: dict[str, str]) -> dict[str, Any]:
