@@ -10,6 +10,7 @@ from contextlib import asynccontextmanager
 import anyio
 from fastapi import FastAPI
 
+from calib.io.images import set_max_pixels
 from service.body_limits import BodyLimits
 from service.errors import install_error_handlers
 from service.routes import calibrations, docs, followups, health, models, report_link, reports, stereo_exports
@@ -27,6 +28,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the app for ``settings`` (default: from the environment). The
     database is migrated and stale upload temp files are removed at start."""
     settings = settings or Settings()
+    set_max_pixels(settings.max_decoded_pixels)
     conn, blobs = open_data_dir(settings.data_dir)
     conn.close()
 

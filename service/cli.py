@@ -83,7 +83,7 @@ def _worker_options(s: Settings, parent_pid: int | None = None):
 
     return WorkerOptions(data_dir=s.data_dir, lease_seconds=s.lease_seconds, poll_seconds=s.poll_seconds,
                          reconcile_seconds=max(0.5, min(s.lease_seconds / 2, 5.0)), parent_pid=parent_pid,
-                         detect_threads=s.detect_threads)
+                         detect_threads=s.detect_threads, max_decoded_pixels=s.max_decoded_pixels)
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
@@ -112,7 +112,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda signum, frame: None)
     sup.start()
     try:
-        uvicorn.run(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5)
+        # httptools: uvicorn's h11 parser caps uploads near 200 MB/s on loopback (docs/hardening.md)
+        uvicorn.run(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5, http="httptools")
     except KeyboardInterrupt:  # uvicorn re-raises the SIGINT it handled gracefully
         pass
     finally:

@@ -24,6 +24,9 @@ class Settings(BaseSettings):
     max_config_bytes: int = Field(1024**2, ge=1024, description="Largest `config` form field in bytes.")
     max_json_bytes: int = Field(1024**2, ge=1024, description="Largest non-multipart request body (JSON, "
                                 "url-encoded) in bytes; larger answers 413 before it is read.")
+    max_decoded_pixels: int = Field(100_000_000, ge=1024, description="Largest image accepted, in pixels "
+                                    "(width x height, checked from the header at upload; the worker decodes "
+                                    "within it); larger answers 422.")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

@@ -1,5 +1,5 @@
 """Turning a received upload into a queued job: validate the config and the
-file set, decode each image once to check it, move the files into the blob
+file set, check each image from its header (the worker decodes it), move the files into the blob
 store and create the job with its inputs in ONE transaction. On any error
 nothing becomes visible (no job row; the blob files already moved are
 content-addressed and harmless, and unreferenced ones are collectable)."""
@@ -12,14 +12,12 @@ import sqlite3
 from dataclasses import dataclass
 from typing import Any
 
-import PIL.Image
 from pydantic import ValidationError
 
 from calib.config import CalibrationConfig
 from calib.errors import ConfigError, ImageError
-from calib.io import images as imageio
 from calib.io.corners_vnl import CornersFileError, read_corners_vnl
-from calib.io.images import decode_gray
+from calib.io.image_header import probe_header
 from calib.roi import check_roi_fits
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
@@ -79,20 +77,21 @@ def camera_file_lists(config: CalibrationConfig, upload: Upload) -> tuple[str, l
     return "images", [[cam0[i] for i, _ in pairs], [cam1[j] for _, j in pairs]]
 
 
-def check_images(cams: list[list[UploadedFile]]) -> list[list[tuple[int, int]]]:
-    """Decode every image once; (width, height) per file. 422 naming the
-    file for a non-image / corrupt file, 422 for mixed sizes in a camera."""
+def check_images(cams: list[list[UploadedFile]], max_pixels: int | None = None) -> list[list[tuple[int, int]]]:
+    """Check every image from its header (no decoding: the worker decodes);
+    (width, height) per file. 422 naming the file for a non-image, truncated
+    or corrupt header, not 8-bit, too small or over ``max_pixels`` (default:
+    calib.io.images.MAX_PIXELS); 422 for mixed sizes in a camera."""
     sizes: list[list[tuple[int, int]]] = []
     for ci, files in enumerate(cams):
         cam_sizes = []
         for f in files:
-            _refuse_huge(f, ci)
             try:
-                gray = decode_gray(f.tmp_path.read_bytes(), f.name)
+                with open(f.tmp_path, "rb") as fh:
+                    hdr = probe_header(fh, f.size, f.name, max_pixels)
             except ImageError as e:
                 raise ApiError(422, "invalid_image", e.message, {"image": f.name, "camera": ci}) from None
-            cam_sizes.append((int(gray.shape[1]), int(gray.shape[0])))
-            del gray
+            cam_sizes.append((hdr.width, hdr.height))
         distinct = sorted(set(cam_sizes))
         if len(distinct) > 1:
             by_size: dict[str, list[str]] = {}
@@ -133,22 +132,6 @@ def check_corners(f: UploadedFile, config: CalibrationConfig) -> None:
         raise ApiError(422, "invalid_corners", f"{f.name}: no views in the corners file", {"file": f.name})
 
 
-def _refuse_huge(f: UploadedFile, camera: int) -> None:
-    """Refuse an image whose header declares more pixels than we decode,
-    before the decoder allocates them (decompression bombs)."""
-    try:
-        with PIL.Image.open(f.tmp_path) as im:
-            w, h = im.size
-    except PIL.Image.DecompressionBombError:
-        raise ApiError(422, "invalid_image", f"{f.name}: image too large (declared size over "
-                       f"{PIL.Image.MAX_IMAGE_PIXELS} pixels)", {"image": f.name, "camera": camera}) from None
-    except Exception:  # noqa: BLE001 - not a format Pillow knows: the decoder will judge it
-        return
-    if w * h > imageio.MAX_PIXELS:
-        raise ApiError(422, "invalid_image", f"{f.name}: image {w}x{h} is too large (maximum "
-                       f"{imageio.MAX_PIXELS // 1_000_000} Mpixel)", {"image": f.name, "camera": camera})
-
-
 def request_digest(config_text: str, kind: str, cams: list[list[UploadedFile]]) -> str:
     """What makes two submissions "the same request" for Idempotency-Key:
     the config text and the files' (camera, name, sha256), boundary-free."""
@@ -161,12 +144,12 @@ def request_digest(config_text: str, kind: str, cams: list[list[UploadedFile]]) 
 
 def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_attempts: int,
            idempotency_key: str | None = None, idempotency_scope: str = "",
-           station: str | None = None) -> Submitted:
+           station: str | None = None, max_pixels: int | None = None) -> Submitted:
     """Validate ``upload`` and create its job (blocking; run in a thread)."""
     config = parse_config(upload)
     kind, cams = camera_file_lists(config, upload)
     if kind == "images":
-        sizes = check_images(cams)
+        sizes = check_images(cams, max_pixels)
         check_roi_in_images(config, sizes)
     else:
         check_corners(cams[0][0], config)
@@ -174,7 +157,8 @@ def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_at
     inputs: list[NewInput] = []
     for ci, files in enumerate(cams):
         for idx, (f, (w, h)) in enumerate(zip(files, sizes[ci], strict=False)):
-            fsync_file(f.tmp_path)
+            if not f.synced:
+                fsync_file(f.tmp_path)
             blobs.adopt(f.tmp_path, f.sha256)
             inputs.append(NewInput(camera=ci, idx=idx, kind="image" if kind == "images" else "corners",
                                    name=f.name, sha256=f.sha256, size_bytes=f.size, width=w, height=h))

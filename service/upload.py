@@ -10,12 +10,14 @@ import os
 import re
 import shutil
 import uuid
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
 from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect, Request
 
 from service.errors import ApiError
@@ -35,6 +37,7 @@ class UploadedFile:
     tmp_path: Path
     sha256: str = ""
     size: int = 0
+    synced: bool = False  # fsync()ed while the rest of the body arrived
 
 
 @dataclass
@@ -82,6 +85,9 @@ class _Receiver:
         self._fh: BinaryIO | None = None
         self._hash: hashlib._Hash | None = None
         self.error: ApiError | None = None
+        # each finished file is fsync()ed here while the next one arrives
+        self.syncer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="upload-fsync")
+        self.synced: list[Future[None]] = []
 
     def callbacks(self) -> dict:
         return {"on_part_begin": self.on_part_begin, "on_part_data": self.on_part_data,
@@ -119,7 +125,7 @@ class _Receiver:
             idx = len(self.files)
             name = safe_name(opts[b"filename"].decode("utf-8", "replace"), f"{self._field}-{idx}")
             self._file = UploadedFile(self._field, name, self.tmp_dir / f"{idx:05d}.part")
-            self._fh = open(self._file.tmp_path, "wb")
+            self._fh = open(self._file.tmp_path, "wb", buffering=0)  # chunks are large: no second copy
             self._hash = hashlib.sha256()
         else:
             if self._field not in self.text_fields:
@@ -128,10 +134,12 @@ class _Receiver:
             self._text = bytearray()
 
     def on_part_data(self, data: bytes, start: int, end: int) -> None:
-        chunk = data[start:end]
+        chunk = memoryview(data)[start:end]  # no copy: written and hashed in place
         if self._file is not None:
             assert self._fh is not None and self._hash is not None
-            self._fh.write(chunk)
+            while chunk:  # an unbuffered write may be short
+                chunk = chunk[self._fh.write(chunk) or 0:]
+            chunk = memoryview(data)[start:end]
             self._hash.update(chunk)
             self._file.size += len(chunk)
             if self._file.size > self.max_file_bytes:
@@ -152,6 +160,7 @@ class _Receiver:
             self._fh = None
             self._file.sha256 = self._hash.hexdigest()
             self.files.append(self._file)
+            self.synced.append(self.syncer.submit(_sync, self._file))
             self._file = None
         elif self._text is not None:
             if self._field in self.fields:
@@ -166,6 +175,25 @@ class _Receiver:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+
+    def wait_synced_quietly(self) -> None:
+        try:
+            self.wait_synced()
+        except OSError:
+            pass
+
+    def wait_synced(self) -> None:
+        """Block until every finished file is on disk (raises what fsync raised)."""
+        try:
+            for fut in self.synced:
+                fut.result()
+        finally:
+            self.syncer.shutdown(wait=True)
+
+
+def _sync(f: UploadedFile) -> None:
+    fsync_file(f.tmp_path)
+    f.synced = True
 
 
 class _Reject(Exception):
@@ -220,8 +248,10 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
             raise ApiError(422, "invalid_request", "multipart body ended inside a part")
     except BaseException:
         rcv.close()
+        await run_in_threadpool(rcv.wait_synced_quietly)
         upload.cleanup()
         raise
+    await run_in_threadpool(rcv.wait_synced)
     upload.body_bytes = total
     return upload
 

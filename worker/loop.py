@@ -17,6 +17,7 @@ import time
 import uuid
 from types import FrameType
 
+from calib.io.images import set_max_pixels
 from store import db_path, open_data_dir
 from store.db import rollback_if_open
 from store.jobs import Claim, claim_job, reconcile_expired, release_job
@@ -35,6 +36,9 @@ class Shutdown(BaseException):
 class Worker:
     def __init__(self, options: WorkerOptions) -> None:
         self.options = options
+        set_max_pixels(options.max_decoded_pixels)
+        # OpenCV's own decoder guard, the same budget (read when it first decodes)
+        os.environ["OPENCV_IO_MAX_IMAGE_PIXELS"] = str(options.max_decoded_pixels)
         self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.stopping = threading.Event()
         self._in_job = False

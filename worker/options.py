@@ -24,3 +24,5 @@ class WorkerOptions:
     progress_min_interval: float = 0.5
     parent_pid: int | None = None
     detect_threads: int | None = None
+    # pixel budget of one decoded image (width x height); see calib.io.images
+    max_decoded_pixels: int = 100_000_000

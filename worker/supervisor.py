@@ -33,6 +33,7 @@ class Supervisor:
         cmd = [sys.executable, "-m", "worker", "--data-dir", str(Path(o.data_dir).resolve()),
                "--lease-seconds", str(o.lease_seconds), "--poll-seconds", str(o.poll_seconds),
                "--parent-pid", str(os.getpid())]
+        cmd += ["--max-decoded-pixels", str(o.max_decoded_pixels)]
         if o.detect_threads:
             cmd += ["--detect-threads", str(o.detect_threads)]
         return cmd

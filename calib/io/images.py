@@ -11,32 +11,13 @@ import cv2
 import numpy as np
 
 from calib.errors import ImageError
-
-# An image smaller than this cannot hold a usable calibration board.
-MIN_SIDE_PX = 32
-# 100 Mpixel: well above any station camera, well below what exhausts memory.
-MAX_PIXELS = 100_000_000
-
-_MAGIC = {
-    b"\xff\xd8\xff": "jpeg",
-    b"\x89PNG\r\n\x1a\n": "png",
-    b"BM": "bmp",
-    b"II*\x00": "tiff",
-    b"MM\x00*": "tiff",
-    b"RIFF": "webp",
-    b"P5": "pgm",
-    b"P6": "ppm",
-}
-
-
-def sniff_format(data: bytes) -> str | None:
-    """The image format named by the leading magic bytes, or None."""
-    for magic, fmt in _MAGIC.items():
-        if data.startswith(magic):
-            if fmt == "webp" and data[8:12] != b"WEBP":
-                continue
-            return fmt
-    return None
+from calib.io.image_header import (  # noqa: F401 - re-exported: the decoder's limits live with the header checks
+    MIN_SIDE_PX,
+    check_size,
+    probe_header_bytes,
+    set_max_pixels,
+    sniff_format,
+)
 
 
 def decode_gray(data: bytes, name: str = "image") -> np.ndarray:
@@ -45,16 +26,13 @@ def decode_gray(data: bytes, name: str = "image") -> np.ndarray:
     data: the file's bytes (JPEG, PNG, BMP, TIFF, WebP, PGM/PPM).
     Returns uint8 (H, W), C-contiguous.
     Raises ImageError: empty, not an image, truncated/corrupt, not 8-bit,
-    too small (< MIN_SIDE_PX per side) or too large (> MAX_PIXELS).
+    too small (< MIN_SIDE_PX per side) or too large (over the process budget,
+    calib.io.image_header.MAX_PIXELS).
     """
-    if not data:
-        raise ImageError(f"{name}: empty file", {"image": name})
-    fmt = sniff_format(data)
-    if fmt is None:
-        raise ImageError(f"{name}: not an image (unrecognised file format)", {"image": name})
-    if fmt == "jpeg" and b"\xff\xd9" not in data[-4096:]:
-        # libjpeg decodes a truncated file without failing (grey bottom rows)
-        raise ImageError(f"{name}: corrupt JPEG (truncated, no end-of-image marker)", {"image": name})
+    # the header first: depth, size and the pixel budget before any pixel is
+    # allocated; it also catches truncated files (libjpeg decodes a truncated
+    # JPEG without failing, with grey bottom rows)
+    fmt = probe_header_bytes(data, name).format
     buf = np.frombuffer(data, dtype=np.uint8)
     img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -84,20 +62,6 @@ def probe_image(data: bytes, name: str = "image") -> tuple[int, int]:
     For upload checks (non-image, corrupt, mixed sizes). Raises ImageError."""
     g = decode_gray(data, name)
     return int(g.shape[1]), int(g.shape[0])
-
-
-def check_size(width: int, height: int, name: str = "image") -> None:
-    """Raise ImageError if a width x height image is too small or too large."""
-    if width < MIN_SIDE_PX or height < MIN_SIDE_PX:
-        raise ImageError(
-            f"{name}: image {width}x{height} is too small (minimum {MIN_SIDE_PX} px per side)",
-            {"image": name},
-        )
-    if width * height > MAX_PIXELS:
-        raise ImageError(
-            f"{name}: image {width}x{height} is too large (maximum {MAX_PIXELS // 1_000_000} Mpixel)",
-            {"image": name},
-        )
 
 
 def as_gray(pixels: np.ndarray, name: str = "image") -> np.ndarray:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Literal
@@ -24,6 +25,8 @@ from service.upload import receive_multipart
 from store import connect
 from store.jobs import Job as JobRow
 from store.jobs import cancel_job, get_job, list_jobs, result_documents, result_model_cameras
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(prefix=API, tags=["calibrations"], dependencies=[STRICT_QUERY])
 
@@ -59,6 +62,7 @@ async def create_calibration(
 ) -> JSONResponse:
     """Receive the upload (streamed to disk), check it, queue the job. No
     calibration happens here: the answer is 202 with the job id at once."""
+    t0 = time.perf_counter()
     upload = await receive_multipart(
         request, settings.upload_tmp_dir, max_bytes=settings.max_upload_bytes, max_files=settings.max_files,
         max_field_bytes=settings.max_config_bytes, file_fields=FILE_FIELDS, text_fields=TEXT_FIELDS,
@@ -75,7 +79,10 @@ async def create_calibration(
             finally:
                 conn.close()
 
+        t1 = time.perf_counter()
         done = await run_in_threadpool(_submit)
+        log.info("upload %s: %.1f MB received in %.2f s, checked and stored in %.2f s", done.job_id,
+                 upload.body_bytes / 1e6, t1 - t0, time.perf_counter() - t1)
     finally:
         upload.cleanup()
     status = 202 if done.created else 200

@@ -40,6 +40,16 @@ def huge_declared_png(w: int = 100_000, h: int = 100_000) -> bytes:
     return b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", ihdr) + _png_chunk(b"IDAT", idat) + _png_chunk(b"IEND", b"")
 
 
+def deep_rgba_bomb(side: int = 9000) -> bytes:
+    """A real, complete 16-bit RGBA PNG of side x side pixels (all zero):
+    ~630 KB on disk, ~648 MB once decoded (8 bytes per pixel)."""
+    ihdr = struct.pack(">IIBBBBB", side, side, 16, 6, 0, 0, 0)
+    z = zlib.compressobj(9)
+    row = b"\x00" * (1 + side * 8)
+    idat = b"".join(z.compress(row) for _ in range(side)) + z.flush()
+    return b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", ihdr) + _png_chunk(b"IDAT", idat) + _png_chunk(b"IEND", b"")
+
+
 def tiff16() -> bytes:
     img = (np.arange(480 * 640, dtype=np.uint32).reshape(480, 640) % 65536).astype(np.uint16)
     ok, enc = cv2.imencode(".tiff", img)
@@ -53,6 +63,20 @@ def png_of(arr: np.ndarray) -> bytes:
     return enc.tobytes()
 
 
+_BOMB: list[bytes] = []
+
+
+def _deep_bomb() -> bytes:
+    if not _BOMB:
+        _BOMB.append(deep_rgba_bomb())
+    return _BOMB[0]
+
+
+def _rss_mib(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
 @pytest.fixture(scope="module")
 def corpus(datasets) -> dict[str, tuple[str, bytes, str]]:
     """case -> (file name, bytes, expected message fragment)."""
@@ -63,6 +87,8 @@ def corpus(datasets) -> dict[str, tuple[str, bytes, str]]:
         "truncated_jpeg": ("trunc.jpg", jpg[: len(jpg) // 2], "truncated"),
         "truncated_png": ("trunc.png", png[: len(png) * 2 // 3], "corrupt"),
         "huge_declared_png": ("bomb.png", huge_declared_png(), "too large"),
+        "deep_rgba_bomb": ("deep-bomb.png", _deep_bomb(), "16-bit"),
+        "over_pixel_budget": ("budget.png", huge_declared_png(11_000, 10_000), "too large"),
         "zero_byte": ("empty.jpg", b"", "empty"),
         "text_as_jpg": ("notes.jpg", b"this is not an image\n" * 20, "not an image"),
         "tiff_16bit": ("deep.tiff", tiff16(), "16-bit"),
@@ -71,7 +97,7 @@ def corpus(datasets) -> dict[str, tuple[str, bytes, str]]:
     }
 
 
-CASES = ["truncated_jpeg", "truncated_png", "huge_declared_png", "zero_byte", "text_as_jpg", "tiff_16bit",
+CASES = ["truncated_jpeg", "truncated_png", "huge_declared_png", "deep_rgba_bomb", "over_pixel_budget", "zero_byte", "text_as_jpg", "tiff_16bit",
          "tiny_png", "garbage_after_magic"]
 
 
@@ -155,3 +181,23 @@ def test_pillow_sees_the_bomb_header() -> None:
     # the corpus PNG really declares 10 Gpixel (so the 422 above is the guard, not a parse failure)
     with pytest.raises(Image.DecompressionBombError, match="10000000000 pixels"):
         Image.open(io.BytesIO(huge_declared_png()))
+
+
+def test_deep_bombs_in_parallel_keep_the_server_flat(keyed_server: Server, datasets) -> None:
+    """Four 16-bit 9000x9000 RGBA PNGs at once (each ~648 MB if decoded): all
+    422 from the header, and the API process grows by far less than one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    bomb = _deep_bomb()
+    assert len(bomb) < 1_000_000
+    before = _rss_mib(keyed_server.proc.pid)
+
+    def one(i: int) -> int:
+        with keyed_server.client("a") as c:
+            return submit(c, image_files(left_images(datasets, 2)) + [
+                ("images", (f"bomb{i}.png", bomb, "image/png"))]).status_code
+
+    with ThreadPoolExecutor(4) as ex:
+        codes = list(ex.map(one, range(4)))
+    assert codes == [422] * 4
+    assert _rss_mib(keyed_server.proc.pid) - before < 64
