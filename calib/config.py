@@ -21,23 +21,38 @@ OPENCV_FISHEYE = "OPENCV_FISHEYE"
 # the lens model chosen from the data by cross-validation (calib/mono/lens_choice.py)
 AUTO_LENSMODEL = "auto"
 
+# Limits of a splined lens model (docs/hardening.md): a grid past these is
+# not a camera model any data here can fix, and a large one exhausts memory
+# inside mrcal (a native crash, not an error).
+SPLINE_ORDERS = (2, 3)
+SPLINE_KNOTS = (4, 64)  # Nx and Ny, each
+SPLINE_FOV_DEG = (10.0, 270.0)
+MAX_SEED = 2**32 - 1
+
 
 class SubsetConfig(BaseModel):
     """Best-image-subset search (papers.md part B)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     method: Literal["none", "mcm", "mcm+det", "exhaustive", "auto"] = "mcm+det"
     r: int = Field(250, ge=1, le=100_000)
     n_min: int | None = Field(None, ge=2)
     n_max: int | None = Field(None, ge=2)
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     objective: Literal["mean", "median", "trimmed_mean", "robust"] = "robust"
+
+    @model_validator(mode="after")
+    def _n_range(self) -> SubsetConfig:
+        if self.n_min is not None and self.n_max is not None and self.n_min > self.n_max:
+            raise ValueError(f"subset.n_min ({self.n_min}) is larger than subset.n_max ({self.n_max})")
+        return self
 
 
 class CalibrationConfig(BaseModel):
     """Everything a calibration job needs besides its images."""
 
-    model_config = ConfigDict(extra="forbid")
+    # NaN / Infinity / 1e309 anywhere are refused (never stored as null)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     mode: Literal["mono", "stereo"] = "mono"
     board: str
     lensmodel: str = DEFAULT_LENSMODEL
@@ -59,7 +74,7 @@ class CalibrationConfig(BaseModel):
     confidence: FiniteFloat = Field(0.95, gt=0.5, lt=1.0)
     # corners-only input (no images): the imager size (width, height)
     imagersize: tuple[int, int] | None = None
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=MAX_SEED)
     # re-seed a solve that fails a plausibility check or is ill-conditioned
     # (calib.mono.reseed); False = the plain solve, its checks still reported
     reseed: bool = True
@@ -82,8 +97,11 @@ class CalibrationConfig(BaseModel):
 
         try:
             mrcal.lensmodel_num_params(v)
+            meta = mrcal.lensmodel_metadata_and_config(v)
         except RuntimeError:  # mrcal's answer to a name it does not know
             raise ValueError(f"unknown lens model {v!r}") from None
+        if "Nx" in meta:
+            _check_spline(meta)
         return v
 
     @field_validator("gates")
@@ -114,5 +132,49 @@ class CalibrationConfig(BaseModel):
         return parse_board(self.board)
 
 
-__all__ = ["AUTO_LENSMODEL", "CalibrationConfig", "SubsetConfig", "BoardSpecError", "DEFAULT_LENSMODEL",
+def _check_spline(meta: dict) -> None:
+    order, nx, ny, fov = meta["order"], meta["Nx"], meta["Ny"], meta["fov_x_deg"]
+    if order not in SPLINE_ORDERS:
+        raise ValueError(f"splined lens model: order={order}; supported: {list(SPLINE_ORDERS)}")
+    lo, hi = SPLINE_KNOTS
+    if not (lo <= nx <= hi and lo <= ny <= hi):
+        raise ValueError(f"splined lens model: a {nx}x{ny} knot grid; Nx and Ny must be within [{lo}, {hi}]")
+    flo, fhi = SPLINE_FOV_DEG
+    if not flo <= fov <= fhi:
+        raise ValueError(f"splined lens model: fov_x_deg={fov}; it must be within [{flo:g}, {fhi:g}] degrees")
+
+
+def lensmodel_intrinsics(lensmodel: str) -> int:
+    """Intrinsic parameters of ``lensmodel`` (mrcal's count; OPENCV_FISHEYE:
+    4 + 4; auto: the largest candidate, calib.mono.lens_choice)."""
+    if lensmodel == OPENCV_FISHEYE:
+        return 8
+    import mrcal
+
+    if lensmodel == AUTO_LENSMODEL:
+        return mrcal.lensmodel_num_params("LENSMODEL_OPENCV8")
+    return int(mrcal.lensmodel_num_params(lensmodel))
+
+
+def check_degrees_of_freedom(config: CalibrationConfig, n_views: int, corners_per_view: int | None = None) -> None:
+    """Raise ConfigError when ``n_views`` board views (of ``corners_per_view``
+    corners each; default: the whole board) cannot determine the lens model
+    and the board poses: residuals 2 x corners per view, unknowns the
+    intrinsics plus 6 per view. Checked at submit (an upper bound: every
+    image seeing the whole board) and again after detection, before mrcal
+    is called: an under-determined solve is an error, never a crash."""
+    from calib.errors import ConfigError
+
+    corners = corners_per_view if corners_per_view is not None else config.board_spec.cols * config.board_spec.rows
+    unknowns = lensmodel_intrinsics(config.lensmodel) + 6 * n_views
+    residuals = 2 * corners * n_views
+    if residuals <= unknowns:
+        raise ConfigError(
+            f"lens model {config.lensmodel} has {lensmodel_intrinsics(config.lensmodel)} parameters: {n_views} "
+            f"view(s) of {corners} corners give {residuals} residuals for {unknowns} unknowns; use a smaller "
+            "model or more images")
+
+
+__all__ = ["AUTO_LENSMODEL", "CalibrationConfig", "check_degrees_of_freedom", "lensmodel_intrinsics",
+           "SubsetConfig", "BoardSpecError", "DEFAULT_LENSMODEL",
            "OPENCV_FISHEYE"]

@@ -29,6 +29,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from calib.boards import BoardSpec
 from calib.config import AUTO_LENSMODEL, OPENCV_FISHEYE, CalibrationConfig
 from calib.errors import ConfigError, TooFewViewsError
@@ -91,6 +93,18 @@ def run_pipeline(
     return result
 
 
+def _check_degrees_of_freedom(config: CalibrationConfig, views: list[ViewObservation]) -> None:
+    """ConfigError before mrcal is called when the usable views' corners
+    cannot determine the lens model (calib.config.check_degrees_of_freedom)."""
+    from calib.config import check_degrees_of_freedom
+
+    usable = [v for v in views if v.usable and v.corners is not None]
+    if len(usable) < MIN_VIEWS:
+        return  # the too-few-views error says more
+    corners = sum(int(np.isfinite(np.asarray(v.corners)[:, 0]).sum()) for v in usable) // len(usable)
+    check_degrees_of_freedom(config, len(usable), corners)
+
+
 def _add_rectified_preview(result: PipelineResult, images: list[list[ImageInput]]) -> None:
     """Rectify the stereo pair calib.stereo.rig chose for the report's preview
     (extras["rectified_preview"]: two grey uint8 (H, W) images)."""
@@ -127,6 +141,8 @@ def run_pipeline_from_observations(
     n_cams = _n_cameras(config)
     if len(observations) != n_cams:
         raise ConfigError(f"mode {config.mode!r} needs {n_cams} observation list(s), got {len(observations)}")
+    for views_of_camera in observations:
+        _check_degrees_of_freedom(config, views_of_camera)
     if config.mode == "stereo":
         return _run_stereo(config, observations, progress)
 

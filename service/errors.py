@@ -10,6 +10,7 @@ FastAPI's request validation errors and unexpected exceptions into it.
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -51,9 +52,22 @@ class ApiError(Exception):
         self.headers = headers
 
 
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by its name ("nan",
+    "inf"): JSON has no such numbers, and an error echoing a NaN input must
+    still be answered."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
 def error_response(status: int, code: str, message: str, detail: Any = None,
                    headers: dict[str, str] | None = None) -> JSONResponse:
-    body = {"error": {"code": code, "message": message, "detail": jsonable_encoder(detail)}}
+    body = {"error": {"code": code, "message": message, "detail": _finite(jsonable_encoder(detail))}}
     return JSONResponse(body, status_code=status, headers=headers)
 
 

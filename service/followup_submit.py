@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from calib.config import CalibrationConfig
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
+from service.job_checks import check_job_config
 from service.submit import check_images, check_roi_in_images
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
@@ -84,15 +85,21 @@ def submit_rerun(conn: sqlite3.Connection, parent: Job, change: dict[str, Any], 
     _require_finished(parent, succeeded=False)
     if not isinstance(change, dict):
         raise ApiError(422, "invalid_config", "config must be a JSON object (the keys to change)")
+    if "station" in change and change["station"] != parent.station:
+        raise ApiError(422, "invalid_config", "a re-run cannot change config.station (the job stays the "
+                       f"parent's, station {parent.station!r})", {"station": parent.station})
     merged = merge_config(parent.config, change)
     config = _validated(merged)
+    inputs_of = job_inputs(conn, parent.id)
+    per_camera = [sum(1 for i in inputs_of if i.camera == c) for c in {i.camera for i in inputs_of}]
+    check_job_config(config, min(per_camera) if per_camera and parent.input_kind == "images" else None)
     if config.mode != parent.mode:
         raise ApiError(422, "invalid_config", f"a re-run cannot change the mode ({parent.mode} -> {config.mode})")
     if parent.input_kind == "corners" and config.board != parent.config.get("board"):
         raise ApiError(422, "invalid_config", "the parent was submitted as corners: its board cannot change "
                        "(there are no images to detect a different board in)")
     inputs = [NewInput(camera=i.camera, idx=i.idx, kind=i.kind, name=i.name, sha256=i.sha256,
-                       size_bytes=i.size_bytes, width=i.width, height=i.height) for i in job_inputs(conn, parent.id)]
+                       size_bytes=i.size_bytes, width=i.width, height=i.height) for i in inputs_of]
     sizes = [[(int(i.width), int(i.height))] for i in inputs if i.width and i.height]
     check_roi_in_images(config, sizes)  # a polygon ROI outside the parent's images: 422, nothing created
     return create_followup_job(conn, NewFollowupJob(

@@ -21,6 +21,7 @@ from calib.io.image_header import probe_header
 from calib.roi import check_roi_fits
 from calib.stereo.pairing import UnpairedImagesError, pair_files
 from service.errors import ApiError
+from service.job_checks import check_job_config
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
 from store.jobs import IdempotencyConflict, NewInput, NewJob, create_job
@@ -118,8 +119,9 @@ def check_roi_in_images(config: CalibrationConfig, sizes: list[list[tuple[int, i
                            {"camera": ci, **(e.detail if isinstance(e.detail, dict) else {})}) from None
 
 
-def check_corners(f: UploadedFile, config: CalibrationConfig) -> None:
-    """Parse an uploaded corners.vnl once; 422 naming the problem if malformed."""
+def check_corners(f: UploadedFile, config: CalibrationConfig) -> int:
+    """Parse an uploaded corners.vnl once; 422 naming the problem if
+    malformed. Returns the number of views in it."""
     try:
         text = f.tmp_path.read_bytes().decode("ascii")
     except UnicodeDecodeError:
@@ -130,6 +132,7 @@ def check_corners(f: UploadedFile, config: CalibrationConfig) -> None:
         raise ApiError(422, "invalid_corners", f"{f.name}: {e.message}", {"file": f.name}) from None
     if not views:
         raise ApiError(422, "invalid_corners", f"{f.name}: no views in the corners file", {"file": f.name})
+    return len(views)
 
 
 def request_digest(config_text: str, kind: str, cams: list[list[UploadedFile]]) -> str:
@@ -149,10 +152,11 @@ def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_at
     config = parse_config(upload)
     kind, cams = camera_file_lists(config, upload)
     if kind == "images":
+        check_job_config(config, min(len(files) for files in cams))
         sizes = check_images(cams, max_pixels)
         check_roi_in_images(config, sizes)
     else:
-        check_corners(cams[0][0], config)
+        check_job_config(config, check_corners(cams[0][0], config))
         sizes = [[(None, None)]]
     inputs: list[NewInput] = []
     for ci, files in enumerate(cams):

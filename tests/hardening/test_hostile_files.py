@@ -97,7 +97,8 @@ def corpus(datasets) -> dict[str, tuple[str, bytes, str]]:
     }
 
 
-CASES = ["truncated_jpeg", "truncated_png", "huge_declared_png", "deep_rgba_bomb", "over_pixel_budget", "zero_byte", "text_as_jpg", "tiff_16bit",
+CASES = ["truncated_jpeg", "truncated_png", "huge_declared_png", "deep_rgba_bomb", "over_pixel_budget",
+          "zero_byte", "text_as_jpg", "tiff_16bit",
          "tiny_png", "garbage_after_magic"]
 
 
