@@ -35,7 +35,7 @@ class SubsetConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     method: Literal["none", "mcm", "mcm+det", "exhaustive", "auto"] = "mcm+det"
-    r: int = Field(250, ge=1, le=100_000)
+    r: int = Field(250, ge=1, le=5_000)  # bounds one job's CPU (docs/hardening.md)
     n_min: int | None = Field(None, ge=2)
     n_max: int | None = Field(None, ge=2)
     seed: int = Field(0, ge=0, le=MAX_SEED)
@@ -75,6 +75,8 @@ class CalibrationConfig(BaseModel):
     # corners-only input (no images): the imager size (width, height)
     imagersize: tuple[int, int] | None = None
     seed: int = Field(0, ge=0, le=MAX_SEED)
+    # run-time limit of this job (s); the service's CALSVC_MAX_RUN_SECONDS caps it
+    max_run_seconds: float | None = Field(None, gt=0)
     # re-seed a solve that fails a plausibility check or is ill-conditioned
     # (calib.mono.reseed); False = the plain solve, its checks still reported
     reseed: bool = True

@@ -83,7 +83,8 @@ def _worker_options(s: Settings, parent_pid: int | None = None):
 
     return WorkerOptions(data_dir=s.data_dir, lease_seconds=s.lease_seconds, poll_seconds=s.poll_seconds,
                          reconcile_seconds=max(0.5, min(s.lease_seconds / 2, 5.0)), parent_pid=parent_pid,
-                         detect_threads=s.detect_threads, max_decoded_pixels=s.max_decoded_pixels)
+                         detect_threads=s.detect_threads, max_decoded_pixels=s.max_decoded_pixels,
+                         max_run_seconds=s.max_run_seconds, stop_grace_seconds=s.stop_grace_seconds)
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
@@ -93,7 +94,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
     w = Worker(_worker_options(_settings(args)))
     w.install_signal_handlers()
     w.run(max_jobs=args.max_jobs)
-    return 0
+    return w.exit_code
 
 
 def cmd_serve(args: argparse.Namespace) -> int:

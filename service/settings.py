@@ -27,6 +27,11 @@ class Settings(BaseSettings):
     max_decoded_pixels: int = Field(100_000_000, ge=1024, description="Largest image accepted, in pixels "
                                     "(width x height, checked from the header at upload; the worker decodes "
                                     "within it); larger answers 422.")
+    max_run_seconds: float = Field(900.0, gt=0, description="Longest a job may run (s); past it the job fails "
+                                   "with `timeout` and its worker process is replaced. A job's "
+                                   "`config.max_run_seconds` can ask for less, never more.")
+    stop_grace_seconds: float = Field(2.0, gt=0, description="How long a cancelled or timed-out job may take to "
+                                      "stop before its worker process is ended.")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

@@ -324,6 +324,14 @@ def set_progress(conn: sqlite3.Connection, claim: Claim, stage: str, done: int, 
     return True
 
 
+def still_owned(conn: sqlite3.Connection, claim: Claim) -> bool:
+    """Whether ``claim`` still owns its job (False once cancelled, failed or
+    taken over). A read only: cheap enough to ask several times a second."""
+    row = conn.execute(f"SELECT 1 FROM jobs WHERE {OWNED_BY_CLAIM}",
+                       (claim.job_id, claim.worker_id, claim.attempt)).fetchone()
+    return row is not None
+
+
 def fail_job(conn: sqlite3.Connection, claim: Claim, code: str, message: str, detail: Any = None,
              now: float | None = None) -> bool:
     now = time.time() if now is None else now

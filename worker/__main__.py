@@ -21,16 +21,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-jobs", type=int, default=None)
     p.add_argument("--max-decoded-pixels", type=int,
                    default=int(os.environ.get("CALSVC_MAX_DECODED_PIXELS", 100_000_000)))
+    p.add_argument("--max-run-seconds", type=float, default=float(os.environ.get("CALSVC_MAX_RUN_SECONDS", 900)))
+    p.add_argument("--stop-grace-seconds", type=float,
+                   default=float(os.environ.get("CALSVC_STOP_GRACE_SECONDS", 2)))
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
     opts = WorkerOptions(data_dir=a.data_dir, lease_seconds=a.lease_seconds, poll_seconds=a.poll_seconds,
                          reconcile_seconds=max(0.5, min(a.lease_seconds / 2, 5.0)),
                          parent_pid=a.parent_pid, detect_threads=a.detect_threads,
-                         max_decoded_pixels=a.max_decoded_pixels)
+                         max_decoded_pixels=a.max_decoded_pixels, max_run_seconds=a.max_run_seconds,
+                         stop_grace_seconds=a.stop_grace_seconds)
     w = Worker(opts)
     w.install_signal_handlers()
     w.run(max_jobs=a.max_jobs)
-    return 0
+    return w.exit_code
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from store.workers import register_worker, worker_beat, worker_stopped
 from worker.jobs import run_claimed_job
 from worker.lease import LeaseKeeper
 from worker.options import WorkerOptions
+from worker.watchdog import EXIT_STUCK, JobStopped, Watchdog
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +43,7 @@ class Worker:
         self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.stopping = threading.Event()
         self._in_job = False
+        self.exit_code = 0
         self.conn, self.blobs = open_data_dir(options.data_dir)
         self.db_file = str(db_path(options.data_dir))
 
@@ -95,11 +97,18 @@ class Worker:
                 self.conn.close()
         return n
 
+    def _max_run_seconds(self, claim: Claim) -> float:
+        """The job's ``config.max_run_seconds``, capped by the worker's limit."""
+        asked = claim.config.get("max_run_seconds") if isinstance(claim.config, dict) else None
+        cap = self.options.max_run_seconds
+        return min(float(asked), cap) if isinstance(asked, int | float) and asked > 0 else cap
+
     def _run_one(self, claim: Claim) -> None:
         log.info("worker %s: job %s attempt %d", self.id, claim.job_id, claim.attempt)
         worker_beat(self.conn, self.id, claim.job_id)
         try:
-            with LeaseKeeper(self.db_file, self.id, claim, self.options.lease_seconds):
+            with LeaseKeeper(self.db_file, self.id, claim, self.options.lease_seconds), \
+                    Watchdog(self.db_file, claim, self._max_run_seconds(claim), self.options.stop_grace_seconds):
                 self._in_job = True
                 try:
                     outcome = run_claimed_job(self.conn, self.blobs, claim,
@@ -107,6 +116,13 @@ class Worker:
                 finally:
                     self._in_job = False
             log.info("worker %s: job %s %s", self.id, claim.job_id, outcome)
+        except JobStopped as stopped:
+            self._in_job = False
+            rollback_if_open(self.conn)
+            log.warning("worker %s: job %s stopped (%s)", self.id, claim.job_id, stopped.reason)
+            if stopped.reason == "timeout":  # a fresh process for the next job (the supervisor starts it)
+                self.exit_code = EXIT_STUCK
+                self.stopping.set()
         except Shutdown:
             self._in_job = False
             rollback_if_open(self.conn)

@@ -26,3 +26,7 @@ class WorkerOptions:
     detect_threads: int | None = None
     # pixel budget of one decoded image (width x height); see calib.io.images
     max_decoded_pixels: int = 100_000_000
+    # run-time limit of one job (s), and how long a stopped job may take to
+    # leave before the worker process is ended (worker.watchdog)
+    max_run_seconds: float = 900.0
+    stop_grace_seconds: float = 2.0

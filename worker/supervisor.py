@@ -33,7 +33,8 @@ class Supervisor:
         cmd = [sys.executable, "-m", "worker", "--data-dir", str(Path(o.data_dir).resolve()),
                "--lease-seconds", str(o.lease_seconds), "--poll-seconds", str(o.poll_seconds),
                "--parent-pid", str(os.getpid())]
-        cmd += ["--max-decoded-pixels", str(o.max_decoded_pixels)]
+        cmd += ["--max-decoded-pixels", str(o.max_decoded_pixels), "--max-run-seconds", str(o.max_run_seconds),
+                "--stop-grace-seconds", str(o.stop_grace_seconds)]
         if o.detect_threads:
             cmd += ["--detect-threads", str(o.detect_threads)]
         return cmd

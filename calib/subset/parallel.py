@@ -82,3 +82,19 @@ def shutdown_pool() -> None:
     if _pool is not None:
         _pool.shutdown(wait=True, cancel_futures=True)
     _pool, _pool_size = None, 0
+
+
+def kill_pool() -> None:
+    """Stop the pool's children at once (SIGKILL), abandoning their work: a
+    cancelled or timed-out job must stop using CPU now, not after its batch.
+    The next get_pool() starts a fresh pool."""
+    global _pool, _pool_size
+    pool, _pool, _pool_size = _pool, None, 0
+    if pool is None:
+        return
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        try:
+            proc.kill()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+    pool.shutdown(wait=False, cancel_futures=True)

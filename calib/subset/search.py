@@ -19,7 +19,7 @@ import numpy as np
 
 from calib.subset.problem import MultiSolution, Problem
 
-MAX_EXHAUSTIVE = 1 << 22
+MAX_EXHAUSTIVE = 1 << 18  # ~30 s of solves on 2 cores: bounds one job's CPU (docs/hardening.md)
 K_EXPLORE = 32
 POOL_MIN = 20_000
 
