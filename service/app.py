@@ -6,6 +6,7 @@ import shutil
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 import anyio
 from fastapi import FastAPI
@@ -20,8 +21,10 @@ from store.gc import collect_garbage
 
 log = logging.getLogger(__name__)
 
-# upload temp dirs older than this are leftovers of a crashed server
+# while running, upload temp dirs untouched this long are leftovers (an
+# upload in progress writes to its files all the time); checked this often
 STALE_UPLOAD_SECONDS = 3600
+CLEAN_UPLOADS_EVERY_SECONDS = 600
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -34,9 +37,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        _clean_stale_uploads(settings)
+        # nothing else writes there while the server starts: every leftover goes
+        _clean_stale_uploads(settings, older_than=None)
         await anyio.to_thread.run_sync(_collect_garbage, settings)
-        yield
+        async with anyio.create_task_group() as tg:
+            tg.start_soon(_clean_uploads_periodically, settings)
+            yield
+            tg.cancel_scope.cancel()
 
     app = FastAPI(title="calsvc", version="0.1.0", summary="Camera calibration service",
                   openapi_url=docs.OPENAPI, docs_url=None, redoc_url=None,  # docs pages: service.routes.docs
@@ -69,14 +76,38 @@ def _collect_garbage(settings: Settings) -> None:
         conn.close()
 
 
-def _clean_stale_uploads(settings: Settings) -> None:
+async def _clean_uploads_periodically(settings: Settings) -> None:
+    while True:
+        await anyio.sleep(CLEAN_UPLOADS_EVERY_SECONDS)
+        await anyio.to_thread.run_sync(_clean_stale_uploads, settings, STALE_UPLOAD_SECONDS)
+
+
+def _clean_stale_uploads(settings: Settings, older_than: float | None) -> int:
+    """Remove upload temp dirs whose newest write is older than
+    ``older_than`` seconds (None: all of them). Returns how many."""
     root = settings.upload_tmp_dir
     if not root.is_dir():
-        return
-    cutoff = time.time() - STALE_UPLOAD_SECONDS
+        return 0
+    removed = 0
+    cutoff = None if older_than is None else time.time() - older_than
     for d in root.iterdir():
         try:
-            if d.stat().st_mtime < cutoff:
-                shutil.rmtree(d, ignore_errors=True)
+            if cutoff is None or _newest_mtime(d) < cutoff:
+                shutil.rmtree(d, ignore_errors=True) if d.is_dir() else d.unlink()
+                removed += 1
         except FileNotFoundError:
             pass
+    if removed:
+        log.info("removed %d leftover upload temp dir(s)", removed)
+    return removed
+
+
+def _newest_mtime(d: Path) -> float:
+    times = [d.stat().st_mtime]
+    if d.is_dir():
+        for f in d.iterdir():
+            try:
+                times.append(f.stat().st_mtime)
+            except FileNotFoundError:
+                pass
+    return max(times)

@@ -57,8 +57,8 @@ def blob_download(request: Request, blobs: BlobStore, sha256: str, media_type: s
     """A stored blob: its sha256 is the ETag, so a 304 or a HEAD never reads
     the file; a GET reads it once."""
     etag = f'"{sha256}"'
-    size = blobs.path(sha256).stat().st_size if request.method == "HEAD" else 0
+    size = blobs.size_verified(sha256) if request.method == "HEAD" else 0
     early = _conditional(request, etag, filename, media_type, size)
     if early is not None:
         return early
-    return Response(blobs.read_bytes(sha256), media_type=media_type, headers=_headers(etag, filename))
+    return Response(blobs.read_verified(sha256), media_type=media_type, headers=_headers(etag, filename))

@@ -9,8 +9,10 @@ FastAPI's request validation errors and unexpected exceptions into it.
 """
 from __future__ import annotations
 
+import errno
 import logging
 import math
+import sqlite3
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -20,13 +22,15 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from store.blobs import BlobCorrupt
+
 log = logging.getLogger(__name__)
 
 _STATUS_CODES = {
     400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
     405: "method_not_allowed", 406: "not_acceptable", 409: "conflict", 411: "length_required",
     413: "payload_too_large", 415: "unsupported_media_type", 422: "invalid_request",
-    429: "too_many_requests", 500: "internal_error", 503: "unavailable",
+    429: "too_many_requests", 500: "internal_error", 503: "unavailable", 507: "insufficient_storage",
 }
 
 
@@ -71,6 +75,22 @@ def error_response(status: int, code: str, message: str, detail: Any = None,
     return JSONResponse(body, status_code=status, headers=headers)
 
 
+def storage_trouble(exc: BaseException) -> bool:
+    """Whether ``exc`` says the disk is full or the storage read-only (an
+    OSError, or SQLite's own words for it)."""
+    if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EROFS):
+        return True
+    text = str(exc).lower()
+    return isinstance(exc, sqlite3.Error) and ("disk is full" in text or "readonly" in text
+                                               or "read-only" in text or "disk i/o error" in text)
+
+
+def insufficient_storage(free: int, needed: int) -> ApiError:
+    return ApiError(507, "insufficient_storage", f"not enough free storage for this upload ({free} bytes free, "
+                    f"{needed} needed with the reserve); nothing was stored; try again later",
+                    {"free_bytes": free, "needed_bytes": needed}, headers={"Connection": "close", "Retry-After": "60"})
+
+
 def not_found(what: str, ident: str) -> ApiError:
     return ApiError(404, "not_found", f"{what} {ident!r} not found")
 
@@ -96,7 +116,18 @@ def install_error_handlers(app: FastAPI) -> None:
         where = ".".join(str(p) for p in first.get("loc", []))
         return error_response(422, "invalid_request", f"{where}: {first.get('msg')}", errors)
 
+    @app.exception_handler(BlobCorrupt)
+    async def _blob_corrupt(request: Request, exc: BlobCorrupt) -> JSONResponse:
+        log.error("damaged blob %s served by %s %s: %s", exc.sha256, request.method, request.url.path, exc.reason)
+        return error_response(500, "blob_corrupt", "a stored file of this resource is damaged or missing; "
+                              "the operator has been told (see /healthz)", {"reason": exc.reason})
+
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        if storage_trouble(exc):
+            log.error("storage trouble on %s %s: %s", request.method, request.url.path, exc)
+            return error_response(507, "insufficient_storage", "the service's storage is full or read-only; "
+                                  "nothing was stored; try again later", {"reason": str(exc)},
+                                  headers={"Connection": "close", "Retry-After": "60"})
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return error_response(500, "internal_error", f"internal error: {type(exc).__name__}")

@@ -82,6 +82,7 @@ class Accepted(BaseModel):
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
+    status: Literal["ok", "degraded"]
     workers: int
     schema_version: int
+    problems: list[str] = []

@@ -32,6 +32,9 @@ class Settings(BaseSettings):
                                    "`config.max_run_seconds` can ask for less, never more.")
     stop_grace_seconds: float = Field(2.0, gt=0, description="How long a cancelled or timed-out job may take to "
                                       "stop before its worker process is ended.")
+    min_free_bytes: int = Field(512 * 1024**2, ge=0, description="Free space the data dir must keep: an upload "
+                                "that would leave less answers 507 `insufficient_storage`; /healthz reports "
+                                "less as a problem.")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

@@ -20,7 +20,7 @@ from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect, Request
 
-from service.errors import ApiError
+from service.errors import ApiError, insufficient_storage, storage_trouble
 
 # After the limit is hit we keep reading (and discarding) up to this much more
 # so the client finishes sending and can read our 413; beyond it we just close.
@@ -203,11 +203,12 @@ class _Reject(Exception):
 
 async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int, max_files: int,
                             max_field_bytes: int, file_fields: set[str], text_fields: set[str],
-                            max_file_bytes: int | None = None) -> Upload:
+                            max_file_bytes: int | None = None, min_free_bytes: int = 0) -> Upload:
     """Receive the request body into an :class:`Upload` (temp dir under
     ``tmp_root``; the caller must ``cleanup()`` it). Raises ApiError: 413
     over ``max_bytes`` / ``max_files`` / ``max_file_bytes``, 415 when not multipart, 422 for
-    malformed bodies or unexpected fields, 400 on client disconnect."""
+    malformed bodies or unexpected fields, 400 on client disconnect, 507 when
+    the body would leave less than ``min_free_bytes`` free (or the disk fills)."""
     ctype, params = parse_options_header(request.headers.get("content-type", ""))
     if ctype != b"multipart/form-data":
         raise ApiError(415, "unsupported_media_type", "expected a multipart/form-data body")
@@ -218,6 +219,11 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
     if declared is not None and declared.isdigit() and int(declared) > max_bytes:
         await _drain(request, min(int(declared), DRAIN_CAP_BYTES))
         raise too_large(max_bytes)
+    needed = (int(declared) if declared is not None and declared.isdigit() else 0) + min_free_bytes
+    tmp_root.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(tmp_root).free
+    if free < needed:
+        raise insufficient_storage(free, needed)
 
     tmp_dir = tmp_root / uuid.uuid4().hex
     tmp_dir.mkdir(parents=True)
@@ -244,6 +250,12 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
             raise ApiError(422, "invalid_request", f"malformed multipart body: {e}") from None
         except ClientDisconnect:
             raise ApiError(400, "client_disconnected", "the client went away during the upload") from None
+        except OSError as e:
+            if storage_trouble(e):
+                raise ApiError(507, "insufficient_storage", "the service's storage filled up during the upload; "
+                               "nothing was stored; try again later", {"reason": str(e)},
+                               headers={"Connection": "close", "Retry-After": "60"}) from None
+            raise
         if rcv._file is not None or rcv._text is not None:
             raise ApiError(422, "invalid_request", "multipart body ended inside a part")
     except BaseException:

@@ -15,12 +15,23 @@ _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 CHUNK = 1 << 20
 
 
+class BlobCorrupt(Exception):
+    """A blob is missing, or its content no longer has its digest."""
+
+    def __init__(self, sha256: str, reason: str) -> None:
+        super().__init__(f"blob {sha256[:12]}...: {reason}")
+        self.sha256, self.reason = sha256, reason
+
+
 class BlobStore:
     """Blobs under ``root`` (usually DATA_DIR/blobs)."""
 
     def __init__(self, root: Path | str) -> None:
         self.root = Path(root)
         self.tmp_dir = self.root / "tmp"
+        # read_verified(): digests verified at (size, mtime_ns), and the damaged ones seen
+        self._verified: dict[str, tuple[int, int]] = {}
+        self.damaged: dict[str, str] = {}
 
     def path(self, sha256: str) -> Path:
         """Where the blob with this hex digest lives (it may not exist)."""
@@ -82,6 +93,32 @@ class BlobStore:
 
     def read_bytes(self, sha256: str) -> bytes:
         return self.path(sha256).read_bytes()
+
+    def read_verified(self, sha256: str) -> bytes:
+        """The blob's bytes, checked against its digest (skipped while its
+        size and mtime are those of the last good check). Raises BlobCorrupt
+        (missing, unreadable, or another digest) and remembers it in
+        ``damaged``."""
+        p = self.path(sha256)
+        try:
+            st = p.stat()
+            data = p.read_bytes()
+        except OSError as e:
+            self.damaged[sha256] = f"missing or unreadable ({e.strerror or type(e).__name__})"
+            raise BlobCorrupt(sha256, self.damaged[sha256]) from None
+        stamp = (st.st_size, st.st_mtime_ns)
+        if self._verified.get(sha256) != stamp:
+            if hashlib.sha256(data).hexdigest() != sha256:
+                self._verified.pop(sha256, None)
+                self.damaged[sha256] = "content does not match its sha256"
+                raise BlobCorrupt(sha256, self.damaged[sha256])
+            self._verified[sha256] = stamp
+        self.damaged.pop(sha256, None)
+        return data
+
+    def size_verified(self, sha256: str) -> int:
+        """The size of a blob whose content checks (see read_verified)."""
+        return len(self.read_verified(sha256))
 
     def open(self, sha256: str) -> BinaryIO:
         return open(self.path(sha256), "rb")

@@ -59,10 +59,11 @@ class Worker:
 
     def run(self, max_jobs: int | None = None) -> int:
         """Loop until stopped (or ``max_jobs`` jobs ran); returns jobs run."""
-        register_worker(self.conn, self.id, os.getpid())
+        self._register()
         n = 0
         last_reconcile = 0.0
         last_beat = 0.0
+        backoff = 0.0
         try:
             while not self.stopping.is_set() and (max_jobs is None or n < max_jobs):
                 if self._parent_gone():
@@ -87,7 +88,18 @@ class Worker:
                     self.stopping.wait(self.options.poll_seconds)
                     continue
                 n += 1
-                self._run_one(claim)
+                try:
+                    self._run_one(claim)
+                    backoff = 0.0
+                except (sqlite3.Error, OSError):
+                    # e.g. disk full / read-only: the outcome could not be recorded.
+                    # Stay up and wait (a restart would only loop); the lease
+                    # expires and the job is re-queued once writes work again.
+                    backoff = min(60.0, max(1.0, 2 * backoff))
+                    log.exception("worker %s: could not record job %s; backing off %.0f s",
+                                  self.id, claim.job_id, backoff)
+                    rollback_if_open(self.conn)
+                    self.stopping.wait(backoff)
         except Shutdown:
             pass
         finally:
@@ -96,6 +108,20 @@ class Worker:
             finally:
                 self.conn.close()
         return n
+
+    def _register(self) -> None:
+        """Register this worker, waiting (not exiting) while the database
+        cannot be written: a supervisor restarting us would only loop."""
+        wait = 1.0
+        while not self.stopping.is_set():
+            try:
+                register_worker(self.conn, self.id, os.getpid())
+                return
+            except sqlite3.Error:
+                log.exception("worker %s: cannot register; retrying in %.0f s", self.id, wait)
+                rollback_if_open(self.conn)
+                self.stopping.wait(wait)
+                wait = min(60.0, 2 * wait)
 
     def _max_run_seconds(self, claim: Claim) -> float:
         """The job's ``config.max_run_seconds``, capped by the worker's limit."""

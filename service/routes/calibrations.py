@@ -66,7 +66,7 @@ async def create_calibration(
     upload = await receive_multipart(
         request, settings.upload_tmp_dir, max_bytes=settings.max_upload_bytes, max_files=settings.max_files,
         max_field_bytes=settings.max_config_bytes, file_fields=FILE_FIELDS, text_fields=TEXT_FIELDS,
-        max_file_bytes=settings.max_file_bytes)
+        max_file_bytes=settings.max_file_bytes, min_free_bytes=settings.min_free_bytes)
     try:
         check_station_claim(principal, upload.fields.get("config"))
 

@@ -119,7 +119,7 @@ async def _receive(request: Request, settings: Any, file_fields: set[str]) -> Up
     return await receive_multipart(
         request, settings.upload_tmp_dir, max_bytes=settings.max_upload_bytes, max_files=settings.max_files,
         max_field_bytes=settings.max_config_bytes, file_fields=file_fields, text_fields={"options"},
-        max_file_bytes=settings.max_file_bytes)
+        max_file_bytes=settings.max_file_bytes, min_free_bytes=settings.min_free_bytes)
 
 
 async def _submit_multipart(request: Request, settings: Any, blobs: Any, principal: Any, job_id: str,

@@ -65,7 +65,7 @@ def get_model(job_id: str, camera: int, request: Request, conn: ConnDep, blobs: 
                              export_filename("cameramodel", camera, serial, job_id=job.id))
     cams = result.document.get("cameras") or []
     cam_doc = cams[camera] if camera < len(cams) else {}
-    d = export_model(format, blobs.read_bytes(result.models[camera]).decode(), cam_doc, job_id=job.id,
+    d = export_model(format, blobs.read_verified(result.models[camera]).decode(), cam_doc, job_id=job.id,
                      camera=camera, serial=serial, rostopic=rostopic)
     return bytes_download(request, d.body, d.media_type, d.filename)
 

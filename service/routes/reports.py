@@ -47,7 +47,7 @@ def get_report(job_id: str, request: Request, conn: ConnDep, blobs: BlobsDep, se
     if result.report_sha256 is None:
         raise ApiError(404, "report_unavailable", f"no report for calibration {job_id!r}: "
                        f"{result.report_error or 'not rendered'}", {"status": job.status})
-    html = blobs.read_bytes(result.report_sha256).decode()
+    html = blobs.read_verified(result.report_sha256).decode()
     extra = "".join(h for _, h in report_sections(conn, job_id))
     if extra:
         ends = list(_BODY_END.finditer(html))

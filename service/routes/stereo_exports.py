@@ -48,7 +48,7 @@ def get_stereo(job_id: str, request: Request, conn: ConnDep, blobs: BlobsDep, pr
     stereo = result.document.get("stereo") or None
     if stereo is None or not {0, 1} <= set(result.models):
         raise ApiError(409, "not_stereo", f"calibration {job_id!r} is not a stereo calibration")
-    texts = [blobs.read_bytes(result.models[i]).decode() for i in (0, 1)]
+    texts = [blobs.read_verified(result.models[i]).decode() for i in (0, 1)]
     cams = result.document.get("cameras") or [{}, {}]
     d = export_stereo(format, texts, [cams[0], cams[1]], job_id=job.id, serials=job.camera_serials,
                       rms=stereo.get("rms_px"), camera=camera, rostopics=rostopic)
