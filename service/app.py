@@ -15,6 +15,7 @@ from calib.io.images import set_max_pixels
 from service.body_limits import BodyLimits
 from service.errors import install_error_handlers
 from service.routes import calibrations, docs, followups, health, models, report_link, reports, stereo_exports
+from service.security_headers import SecurityHeaders
 from service.settings import Settings
 from store import open_data_dir
 from store.gc import collect_garbage
@@ -52,6 +53,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.blobs = blobs
     install_error_handlers(app)
     app.add_middleware(BodyLimits, max_json_bytes=settings.max_json_bytes, auth_on=settings.auth == "on")
+    app.add_middleware(SecurityHeaders)
     app.include_router(health.router)
     app.include_router(docs.router)
     app.include_router(calibrations.router)

@@ -114,7 +114,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     sup.start()
     try:
         # httptools: uvicorn's h11 parser caps uploads near 200 MB/s on loopback (docs/hardening.md)
-        uvicorn.run(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5, http="httptools")
+        uvicorn.run(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5, http="httptools",
+                    timeout_keep_alive=s.keep_alive_seconds)
     except KeyboardInterrupt:  # uvicorn re-raises the SIGINT it handled gracefully
         pass
     finally:

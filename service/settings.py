@@ -35,6 +35,8 @@ class Settings(BaseSettings):
     min_free_bytes: int = Field(512 * 1024**2, ge=0, description="Free space the data dir must keep: an upload "
                                 "that would leave less answers 507 `insufficient_storage`; /healthz reports "
                                 "less as a problem.")
+    keep_alive_seconds: int = Field(5, ge=1, le=300, description="An idle HTTP keep-alive connection is closed "
+                                    "after this many seconds.")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

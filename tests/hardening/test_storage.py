@@ -120,3 +120,15 @@ def test_low_storage_is_507_and_stores_nothing(tmp_path, datasets) -> None:
         assert httpx.get(f"{srv.url}/healthz").json()["workers"] == 1
     finally:
         assert stop_server(srv) == 0
+
+
+def test_report_security_headers(keyed_server: Server, done_job: dict) -> None:
+    with keyed_server.client("a") as c:
+        r = c.get(f"/reports/{done_job['id']}")
+        api = c.get(f"/api/v1/calibrations/{done_job['id']}")
+    assert r.status_code == 200
+    csp = r.headers["content-security-policy"]
+    assert "default-src 'none'" in csp and "script-src" not in csp and "frame-ancestors 'none'" in csp
+    assert r.headers["x-content-type-options"] == "nosniff"
+    assert r.headers["cache-control"] == "private, no-store"
+    assert api.headers["x-content-type-options"] == "nosniff"
