@@ -151,6 +151,14 @@ def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_at
     """Validate ``upload`` and create its job (blocking; run in a thread)."""
     config = parse_config(upload)
     kind, cams = camera_file_lists(config, upload)
+    for ci, files in enumerate(cams):
+        seen: dict[str, int] = {}
+        for f in files:
+            seen[f.name] = seen.get(f.name, 0) + 1
+        dup = sorted(n for n, k in seen.items() if k > 1)
+        if dup:
+            raise ApiError(422, "duplicate_names", f"camera {ci}: file name(s) {dup} given more than once; "
+                           "every image of a camera needs its own name", {"camera": ci, "names": dup})
     if kind == "images":
         check_job_config(config, min(len(files) for files in cams))
         sizes = check_images(cams, max_pixels)

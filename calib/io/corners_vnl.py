@@ -12,7 +12,10 @@ Format (a vnlog)::
 into the weight 1/2^level, and '-' (or a negative level) means "corner not
 seen" (x and y are then '-' too). Our corners are all refined at full
 resolution, so seen corners have level 0. mrcal identifies an image by the
-first whitespace-free token, so whitespace in a name is written as '_'.
+first whitespace-free token and a line starting with '#' is a comment, so a
+name is written percent-encoded where it must be (whitespace, '#', '%',
+non-ASCII: ``a b.jpg`` -> ``a%20b.jpg``, ``#00.jpg`` -> ``%2300.jpg``) and
+decoded when read: every name round-trips, and two names never merge.
 
 Note that mrcal-calibrate-cameras drops views with at most 2*min(cols, rows)
 seen corners; :func:`read_corners_vnl` keeps them (the pipeline decides).
@@ -20,9 +23,9 @@ seen corners; :func:`read_corners_vnl` keeps them (the pipeline decides).
 from __future__ import annotations
 
 import io
-import re
 from pathlib import Path
 from typing import IO
+from urllib.parse import quote, unquote
 
 import numpy as np
 
@@ -37,9 +40,18 @@ class CornersFileError(CalibError, ValueError):
     code = "invalid_corners"
 
 
+# printable ASCII that needs no escape in a corners.vnl name
+_SAFE = "".join(ch for ch in map(chr, range(33, 127)) if ch not in "%#")
+
+
 def vnl_name(name: str) -> str:
-    """The image name as written in corners.vnl (whitespace -> '_')."""
-    return re.sub(r"\s", "_", name) or "_"
+    """The image name as written in corners.vnl (percent-encoded where needed)."""
+    return quote(name, safe=_SAFE) or "%00"
+
+
+def from_vnl_name(token: str) -> str:
+    """The image name a corners.vnl token stands for (inverse of vnl_name)."""
+    return unquote(token) if "%" in token else token
 
 
 def write_corners_vnl(views: list[ViewObservation], board: BoardSpec, out: str | Path | IO[str] | None = None) -> str:
@@ -106,7 +118,7 @@ def read_corners_vnl(
         f = s.split()
         if len(f) not in (3, 4):
             raise CornersFileError(f"corners file line {lineno}: expected 'filename x y [level]', got {s!r}")
-        name = f[0]
+        name = from_vnl_name(f[0])
         if name not in rows:
             rows[name] = []
             order.append(name)

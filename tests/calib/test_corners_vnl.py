@@ -58,7 +58,9 @@ def test_round_trip_is_exact(tmp_path: Path) -> None:
 
 def test_whitespace_in_names_and_bad_files() -> None:
     v = [ViewObservation("my image.png", (640, 480), np.full((12, 2), 5.0))]
-    assert write_corners_vnl(v, BOARD).splitlines()[1].startswith("my_image.png ")
+    text = write_corners_vnl(v, BOARD)
+    assert text.splitlines()[1].startswith("my%20image.png ")
+    assert read_corners_vnl(text, BOARD)[0].name == "my image.png"
     with pytest.raises(CornersFileError, match="has 2 corner rows"):
         read_corners_vnl("# filename x y level\na.png 1 2 0\na.png 3 4 0\n", BOARD)
     with pytest.raises(CornersFileError, match="line 2"):
@@ -111,3 +113,17 @@ def test_mrcal_calibrate_cameras_on_our_corners_matches_ours(tmp_path: Path, lef
     np.testing.assert_allclose(b[4:], a[4:], rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(ours.extra["calobject_warp_m"], theirs.optimization_inputs()["calobject_warp"],
                                rtol=1e-5, atol=1e-10)
+
+
+def test_unusual_names_round_trip() -> None:
+    """Names that were comments (#00.jpg), merged (a b / a_b) or not ASCII
+    come back exactly, as separate views with all their corners."""
+    names = ["#00.jpg", "a b.jpg", "a_b.jpg", "100%.jpg", "caméra 1.png", "tab\there.png", "%2300.jpg"]
+    views = [ViewObservation(n, (640, 480), np.full((12, 2), float(i + 1))) for i, n in enumerate(names)]
+    text = write_corners_vnl(views, BOARD)
+    assert text.isascii() and all(not line.startswith("#") for line in text.splitlines()[1:])
+    back = read_corners_vnl(text, BOARD, (640, 480))
+    assert [v.name for v in back] == names
+    for i, v in enumerate(back):
+        np.testing.assert_array_equal(v.corners, np.full((12, 2), float(i + 1)))
+    assert write_corners_vnl(back, BOARD) == text  # re-submitting our own file gives the same file

@@ -93,3 +93,11 @@ def test_degrees_of_freedom_bound() -> None:
     check_degrees_of_freedom(cfg, 13)  # 13 x 54 x 2 = 1404 residuals > 388 + 78
     with pytest.raises(ConfigError, match="unknowns"):
         check_degrees_of_freedom(cfg, 13, corners_per_view=15)  # 390 residuals < 466 unknowns
+
+
+def test_duplicate_file_names_are_422(keyed_server: Server, datasets) -> None:
+    imgs = left_images(datasets, 4)
+    files = image_files(imgs) + [("images", (imgs[0].name, imgs[1].read_bytes(), "image/jpeg"))]
+    with keyed_server.client("a") as c:
+        err = assert_error_shape(submit(c, files), 422, "duplicate_names")
+    assert err["detail"]["names"] == [imgs[0].name]
