@@ -41,7 +41,7 @@ HOSTILE_CONFIGS = [
     ("seed_negative", {"subset": {"seed": -1}}, "greater than or equal"),
     ("seed_huge", {"seed": 2**64}, "less than or equal"),
     ("n_min_over_n_max", {"subset": {"n_min": 9, "n_max": 5}}, "n_min"),
-    ("unknown_gate", {"gates": {"mpe_pixels": 0.5}}, "unknown quality gates"),
+    ("unknown_gate", {"gates": {"mpe_pixels": 0.5}}, "unknown quality gate"),
 ]
 
 
