@@ -22,6 +22,21 @@ class Settings(BaseSettings):
     max_file_bytes: int = Field(256 * 1024**2, ge=1024, description="Largest accepted single file in bytes (413).")
     max_files: int = Field(2000, ge=1, description="Most files accepted in one upload.")
     max_config_bytes: int = Field(1024**2, ge=1024, description="Largest `config` form field in bytes.")
+    max_json_bytes: int = Field(1024**2, ge=1024, description="Largest non-multipart request body (JSON, "
+                                "url-encoded) in bytes; larger answers 413 before it is read.")
+    max_decoded_pixels: int = Field(100_000_000, ge=1024, description="Largest image accepted, in pixels "
+                                    "(width x height, checked from the header at upload; the worker decodes "
+                                    "within it); larger answers 422.")
+    max_run_seconds: float = Field(900.0, gt=0, description="Longest a job may run (s); past it the job fails "
+                                   "with `timeout` and its worker process is replaced. A job's "
+                                   "`config.max_run_seconds` can ask for less, never more.")
+    stop_grace_seconds: float = Field(2.0, gt=0, description="How long a cancelled or timed-out job may take to "
+                                      "stop before its worker process is ended.")
+    min_free_bytes: int = Field(512 * 1024**2, ge=0, description="Free space the data dir must keep: an upload "
+                                "that would leave less answers 507 `insufficient_storage`; /healthz reports "
+                                "less as a problem.")
+    keep_alive_seconds: int = Field(5, ge=1, le=300, description="An idle HTTP keep-alive connection is closed "
+                                    "after this many seconds.")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

@@ -10,15 +10,17 @@ import os
 import re
 import shutil
 import uuid
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
 from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect, Request
 
-from service.errors import ApiError
+from service.errors import ApiError, insufficient_storage, storage_trouble
 
 # After the limit is hit we keep reading (and discarding) up to this much more
 # so the client finishes sending and can read our 413; beyond it we just close.
@@ -35,6 +37,7 @@ class UploadedFile:
     tmp_path: Path
     sha256: str = ""
     size: int = 0
+    synced: bool = False  # fsync()ed while the rest of the body arrived
 
 
 @dataclass
@@ -82,6 +85,9 @@ class _Receiver:
         self._fh: BinaryIO | None = None
         self._hash: hashlib._Hash | None = None
         self.error: ApiError | None = None
+        # each finished file is fsync()ed here while the next one arrives
+        self.syncer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="upload-fsync")
+        self.synced: list[Future[None]] = []
 
     def callbacks(self) -> dict:
         return {"on_part_begin": self.on_part_begin, "on_part_data": self.on_part_data,
@@ -119,7 +125,7 @@ class _Receiver:
             idx = len(self.files)
             name = safe_name(opts[b"filename"].decode("utf-8", "replace"), f"{self._field}-{idx}")
             self._file = UploadedFile(self._field, name, self.tmp_dir / f"{idx:05d}.part")
-            self._fh = open(self._file.tmp_path, "wb")
+            self._fh = open(self._file.tmp_path, "wb", buffering=0)  # chunks are large: no second copy
             self._hash = hashlib.sha256()
         else:
             if self._field not in self.text_fields:
@@ -128,10 +134,12 @@ class _Receiver:
             self._text = bytearray()
 
     def on_part_data(self, data: bytes, start: int, end: int) -> None:
-        chunk = data[start:end]
+        chunk = memoryview(data)[start:end]  # no copy: written and hashed in place
         if self._file is not None:
             assert self._fh is not None and self._hash is not None
-            self._fh.write(chunk)
+            while chunk:  # an unbuffered write may be short
+                chunk = chunk[self._fh.write(chunk) or 0:]
+            chunk = memoryview(data)[start:end]
             self._hash.update(chunk)
             self._file.size += len(chunk)
             if self._file.size > self.max_file_bytes:
@@ -152,6 +160,7 @@ class _Receiver:
             self._fh = None
             self._file.sha256 = self._hash.hexdigest()
             self.files.append(self._file)
+            self.synced.append(self.syncer.submit(_sync, self._file))
             self._file = None
         elif self._text is not None:
             if self._field in self.fields:
@@ -167,6 +176,25 @@ class _Receiver:
             self._fh.close()
             self._fh = None
 
+    def wait_synced_quietly(self) -> None:
+        try:
+            self.wait_synced()
+        except OSError:
+            pass
+
+    def wait_synced(self) -> None:
+        """Block until every finished file is on disk (raises what fsync raised)."""
+        try:
+            for fut in self.synced:
+                fut.result()
+        finally:
+            self.syncer.shutdown(wait=True)
+
+
+def _sync(f: UploadedFile) -> None:
+    fsync_file(f.tmp_path)
+    f.synced = True
+
 
 class _Reject(Exception):
     def __init__(self, err: ApiError) -> None:
@@ -175,11 +203,12 @@ class _Reject(Exception):
 
 async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int, max_files: int,
                             max_field_bytes: int, file_fields: set[str], text_fields: set[str],
-                            max_file_bytes: int | None = None) -> Upload:
+                            max_file_bytes: int | None = None, min_free_bytes: int = 0) -> Upload:
     """Receive the request body into an :class:`Upload` (temp dir under
     ``tmp_root``; the caller must ``cleanup()`` it). Raises ApiError: 413
     over ``max_bytes`` / ``max_files`` / ``max_file_bytes``, 415 when not multipart, 422 for
-    malformed bodies or unexpected fields, 400 on client disconnect."""
+    malformed bodies or unexpected fields, 400 on client disconnect, 507 when
+    the body would leave less than ``min_free_bytes`` free (or the disk fills)."""
     ctype, params = parse_options_header(request.headers.get("content-type", ""))
     if ctype != b"multipart/form-data":
         raise ApiError(415, "unsupported_media_type", "expected a multipart/form-data body")
@@ -190,6 +219,11 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
     if declared is not None and declared.isdigit() and int(declared) > max_bytes:
         await _drain(request, min(int(declared), DRAIN_CAP_BYTES))
         raise too_large(max_bytes)
+    needed = (int(declared) if declared is not None and declared.isdigit() else 0) + min_free_bytes
+    tmp_root.mkdir(parents=True, exist_ok=True)
+    free = shutil.disk_usage(tmp_root).free
+    if free < needed:
+        raise insufficient_storage(free, needed)
 
     tmp_dir = tmp_root / uuid.uuid4().hex
     tmp_dir.mkdir(parents=True)
@@ -216,12 +250,20 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
             raise ApiError(422, "invalid_request", f"malformed multipart body: {e}") from None
         except ClientDisconnect:
             raise ApiError(400, "client_disconnected", "the client went away during the upload") from None
+        except OSError as e:
+            if storage_trouble(e):
+                raise ApiError(507, "insufficient_storage", "the service's storage filled up during the upload; "
+                               "nothing was stored; try again later", {"reason": str(e)},
+                               headers={"Connection": "close", "Retry-After": "60"}) from None
+            raise
         if rcv._file is not None or rcv._text is not None:
             raise ApiError(422, "invalid_request", "multipart body ended inside a part")
     except BaseException:
         rcv.close()
+        await run_in_threadpool(rcv.wait_synced_quietly)
         upload.cleanup()
         raise
+    await run_in_threadpool(rcv.wait_synced)
     upload.body_bytes = total
     return upload
 

@@ -17,6 +17,7 @@ import time
 import uuid
 from types import FrameType
 
+from calib.io.images import set_max_pixels
 from store import db_path, open_data_dir
 from store.db import rollback_if_open
 from store.jobs import Claim, claim_job, reconcile_expired, release_job
@@ -24,6 +25,7 @@ from store.workers import register_worker, worker_beat, worker_stopped
 from worker.jobs import run_claimed_job
 from worker.lease import LeaseKeeper
 from worker.options import WorkerOptions
+from worker.watchdog import EXIT_STUCK, JobStopped, Watchdog
 
 log = logging.getLogger(__name__)
 
@@ -35,9 +37,13 @@ class Shutdown(BaseException):
 class Worker:
     def __init__(self, options: WorkerOptions) -> None:
         self.options = options
+        set_max_pixels(options.max_decoded_pixels)
+        # OpenCV's own decoder guard, the same budget (read when it first decodes)
+        os.environ["OPENCV_IO_MAX_IMAGE_PIXELS"] = str(options.max_decoded_pixels)
         self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.stopping = threading.Event()
         self._in_job = False
+        self.exit_code = 0
         self.conn, self.blobs = open_data_dir(options.data_dir)
         self.db_file = str(db_path(options.data_dir))
 
@@ -53,10 +59,11 @@ class Worker:
 
     def run(self, max_jobs: int | None = None) -> int:
         """Loop until stopped (or ``max_jobs`` jobs ran); returns jobs run."""
-        register_worker(self.conn, self.id, os.getpid())
+        self._register()
         n = 0
         last_reconcile = 0.0
         last_beat = 0.0
+        backoff = 0.0
         try:
             while not self.stopping.is_set() and (max_jobs is None or n < max_jobs):
                 if self._parent_gone():
@@ -81,7 +88,18 @@ class Worker:
                     self.stopping.wait(self.options.poll_seconds)
                     continue
                 n += 1
-                self._run_one(claim)
+                try:
+                    self._run_one(claim)
+                    backoff = 0.0
+                except (sqlite3.Error, OSError):
+                    # e.g. disk full / read-only: the outcome could not be recorded.
+                    # Stay up and wait (a restart would only loop); the lease
+                    # expires and the job is re-queued once writes work again.
+                    backoff = min(60.0, max(1.0, 2 * backoff))
+                    log.exception("worker %s: could not record job %s; backing off %.0f s",
+                                  self.id, claim.job_id, backoff)
+                    rollback_if_open(self.conn)
+                    self.stopping.wait(backoff)
         except Shutdown:
             pass
         finally:
@@ -91,11 +109,32 @@ class Worker:
                 self.conn.close()
         return n
 
+    def _register(self) -> None:
+        """Register this worker, waiting (not exiting) while the database
+        cannot be written: a supervisor restarting us would only loop."""
+        wait = 1.0
+        while not self.stopping.is_set():
+            try:
+                register_worker(self.conn, self.id, os.getpid())
+                return
+            except sqlite3.Error:
+                log.exception("worker %s: cannot register; retrying in %.0f s", self.id, wait)
+                rollback_if_open(self.conn)
+                self.stopping.wait(wait)
+                wait = min(60.0, 2 * wait)
+
+    def _max_run_seconds(self, claim: Claim) -> float:
+        """The job's ``config.max_run_seconds``, capped by the worker's limit."""
+        asked = claim.config.get("max_run_seconds") if isinstance(claim.config, dict) else None
+        cap = self.options.max_run_seconds
+        return min(float(asked), cap) if isinstance(asked, int | float) and asked > 0 else cap
+
     def _run_one(self, claim: Claim) -> None:
         log.info("worker %s: job %s attempt %d", self.id, claim.job_id, claim.attempt)
         worker_beat(self.conn, self.id, claim.job_id)
         try:
-            with LeaseKeeper(self.db_file, self.id, claim, self.options.lease_seconds):
+            with LeaseKeeper(self.db_file, self.id, claim, self.options.lease_seconds), \
+                    Watchdog(self.db_file, claim, self._max_run_seconds(claim), self.options.stop_grace_seconds):
                 self._in_job = True
                 try:
                     outcome = run_claimed_job(self.conn, self.blobs, claim,
@@ -103,6 +142,13 @@ class Worker:
                 finally:
                     self._in_job = False
             log.info("worker %s: job %s %s", self.id, claim.job_id, outcome)
+        except JobStopped as stopped:
+            self._in_job = False
+            rollback_if_open(self.conn)
+            log.warning("worker %s: job %s stopped (%s)", self.id, claim.job_id, stopped.reason)
+            if stopped.reason == "timeout":  # a fresh process for the next job (the supervisor starts it)
+                self.exit_code = EXIT_STUCK
+                self.stopping.set()
         except Shutdown:
             self._in_job = False
             rollback_if_open(self.conn)
