@@ -33,7 +33,9 @@ from tests.hardening.conftest import (
     wait_done,
 )
 
-OPEN_PATHS = {"/healthz"}
+# /capture is the static operator page: it holds no data and reads its key from the
+# URL fragment, every request it makes is keyed (tests/service/test_capture_sessions.py).
+OPEN_PATHS = {"/healthz", "/capture"}
 
 
 @pytest.fixture(scope="module")
