@@ -87,6 +87,9 @@ class CalibrationConfig(BaseModel):
     # stereo: pair cam0/cam1 files by view number ("name") or by upload order
     # ("order", only when asked for); calib.stereo.pairing
     pairing: Literal["name", "order"] = "name"
+    # calibrate two interleaved halves of the views and compare them
+    # (calib.quality.cross_validation -> cameras[i].quality.cross_validation)
+    cross_validate: bool = False
     # the acceptance profile whose keys this config was resolved from (explicit keys win)
     profile: str | None = None
 

@@ -18,7 +18,8 @@ Result document (the public contract; add keys, never rename):
                                     "pass", "chosen", "reason", "attempts": [...]}]
                                   (calib.mono.reseed),
                   "lensmodel_choice": {...} (lensmodel "auto" only: calib.mono.lens_choice),
-                  "quality": {...} (issue 5)}],
+                  "quality": {...} (calib.quality.assess; "cross_validation"
+                              when config.cross_validate: calib.quality.cross_validation)}],
      "stereo": {...} (stereo only), "subset": {...} (when searched),
      "config": {... effective config ...},
      "profile": {"name", "version"} | null (the acceptance profile the config was resolved from),
@@ -376,7 +377,17 @@ def _assess(
     """Trust figures of one camera (papers.md part A, calib.quality)."""
     from calib.quality.assess import assess_camera
 
-    return assess_camera(solution, views, board, config)
+    doc, extras = assess_camera(solution, views, board, config)
+    if config.cross_validate:
+        from calib.quality.cross_validation import cross_validate
+
+        def solve_half(half: list[ViewObservation]) -> CameraSolution:
+            return solve_mono(half, board, solution.lensmodel, "mrcal", solution.imagersize, seed=config.seed,
+                              reseed=config.reseed)
+
+        doc["cross_validation"] = cross_validate(solution, views, solve_half, doc.get("working_distance_m"),
+                                                 sigma_px=config.sigma_px, min_views=MIN_VIEWS)
+    return doc, extras
 
 
 def _n_cameras(config: CalibrationConfig) -> int:

@@ -261,7 +261,7 @@ def _camera_context(icam: int, cdoc: Mapping[str, Any], sol: CameraSolution,
     quality_rows = []
     if q:
         for k, v in q.items():
-            if k == "verdict":
+            if k in ("verdict", "cross_validation"):  # cross_validation: its own sentence
                 continue
             if isinstance(v, Mapping):
                 for k2, v2 in v.items():
@@ -296,6 +296,7 @@ def _camera_context(icam: int, cdoc: Mapping[str, Any], sol: CameraSolution,
         "quality": quality_rows,
         "mpe": q.get("mpe_px") if q and isinstance(q.get("mpe_px"), (int, float)) else None,
         "quality_notes": [str(n) for n in (q or {}).get("notes") or [] if isinstance(n, str)],
+        "cross_validation": cross_validation_text(q.get("cross_validation") if q else None),
         "figures": figures,
         "residual_scale": scale,
         "thumb_scale": thumb_scale,
@@ -608,6 +609,29 @@ def verdict_outlines(q: Mapping[str, Any], imagersize: tuple[int, int]) -> list[
     if isinstance(contour, (list, tuple)) and len(contour) >= 3:
         out.append((np.asarray(contour, dtype=float), "valid-intrinsics region (mrcal)", "#00c853", "-"))
     return out
+
+
+def cross_validation_text(cv: Any) -> tuple[str, bool | None] | None:
+    """(sentence, pass or None when not available) for a quality.cross_validation
+    document (calib.quality.cross_validation); None when the job did not ask."""
+    if not isinstance(cv, Mapping):
+        return None
+    if not cv.get("available"):
+        return f"Cross-validation not available: {cv.get('reason', 'no reason given')}.", None
+    halves = cv.get("halves") or ["?", "?"]
+    agreement = cv.get("agreement")
+    diff = cv.get("diff_px") if isinstance(cv.get("diff_px"), Mapping) else {}
+    bound = cv.get("bound_px") if isinstance(cv.get("bound_px"), Mapping) else {}
+    dist = cv.get("distance_m")
+    where = f"at {format_value(dist, 3)} m" if dist is not None else "at infinity"
+    text = (f"Cross-validation: two interleaved halves ({halves[0]} and {halves[1]} views) calibrated "
+            f"separately differ by at most {format_value(diff.get('max'), 3)} px (median "
+            f"{format_value(diff.get('median'), 3)} px) {where} inside both valid-intrinsics regions; "
+            f"the uncertainty bound ({format_value(100 * float(cv.get('confidence') or 0.95), 3)} %) has median "
+            f"{format_value(bound.get('median'), 3)} px. {format_value(100 * float(agreement or 0.0), 3)} % of "
+            f"{cv.get('points_compared', 0)} grid points are within it (target "
+            f"{format_value(100 * float(cv.get('target') or 0.95), 3)} %).")
+    return text, bool(cv.get("pass"))
 
 
 def next_view_text(nv: Mapping[str, Any], mpe: float | None, quad: np.ndarray | None = None) -> str:
