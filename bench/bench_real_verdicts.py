@@ -95,6 +95,22 @@ def gates_in_words(rows: list[dict[str, Any]]) -> str:
     return "; ".join(out) or "-"
 
 
+def markdown(records: list[dict[str, Any]], default: Candidate) -> None:
+    """The README table: per set the cross-validation and the verdicts, failing gates in words."""
+    covered = Candidate("covered", dict(default.gates))
+    print("| set | views used | RMS px | cross-validation: points within the bound | default profile | "
+          "ROI = covered region | failing gates (default profile; covered region) |")
+    print("|---|---|---|---|---|---|---|")
+    for r in records:
+        cv = r.get("cross_validation") or {}
+        xv = (f"{cv['agreement']:.0%} of {cv['points_compared']}" if cv.get("available") and
+              cv.get("agreement") is not None else "n/a: " + str(cv.get("reason", "-")))
+        d, c = profile_verdict(r, default)[0], profile_verdict(r, covered)[0]
+        why_d, why_c = gates_in_words(failing_gates(r, default)), gates_in_words(failing_gates(r, covered))
+        print(f"| {r['label']} | {r.get('used', 0)}/{r.get('images', 0)} | {r.get('rms_px') or 0:.3f} | {xv} | "
+              f"{'pass' if d else 'fail'} | {'pass' if c else 'fail'} | {why_d}; {why_c} |")
+
+
 def report(records: list[dict[str, Any]], default: Candidate) -> None:
     covered = Candidate("covered", dict(default.gates))
     print(f"{'set':32s} {'used':>7s} {'rms px':>6s} {'xval points':>11s} {'agree':>6s} {'xval':>5s}  "
@@ -121,12 +137,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--from-json", type=Path, default=None)
     ap.add_argument("--profile", default=DEFAULT_CANDIDATE, help="candidate name from calib.testing.verdict_profiles")
+    ap.add_argument("--markdown", action="store_true", help="with --from-json: the README table")
     args = ap.parse_args(argv)
     from calib.testing.verdict_profiles import CANDIDATES
 
     default = next(c for c in CANDIDATES if c.name == args.profile)
     if args.from_json:
-        report(json.loads(args.from_json.read_text()), default)
+        (markdown if args.markdown else report)(json.loads(args.from_json.read_text()), default)
         return 0
     t0 = time.perf_counter()
     records = []

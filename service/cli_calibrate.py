@@ -87,6 +87,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "of the image), polygon:x1,y1,x2,y2,... (px)")
     q.add_argument("--confidence", type=float, default=None, metavar="P",
                    help="level of the prediction band the MPE is the half-width of (default 0.95)")
+    q.add_argument("--cross-validate", action="store_true",
+                   help="also calibrate two interleaved halves of the views and compare them "
+                        "(quality.cross_validation)")
     p.add_argument("--station", default=None, help="station id recorded in the config")
     p.add_argument("--no-reseed", action="store_true",
                    help="keep the first solve even when it fails a plausibility check (no re-seeding)")
@@ -214,6 +217,8 @@ def build_config(args: argparse.Namespace):
             raise UsageError(e.message) from None
     if args.confidence is not None:
         cfg["confidence"] = args.confidence
+    if args.cross_validate:
+        cfg["cross_validate"] = True
     if args.imagersize:
         cfg["imagersize"] = tuple(args.imagersize)
     if args.station:

@@ -33,13 +33,11 @@ from scipy import stats
 
 from calib.quality.fit import fit_statistics, solution_free_parameters, solution_residuals
 from calib.quality.uncertainty import build_context, grid_points, projection_covariance, worst_direction_stdev
+from calib.quality.valid_region import MRCAL_DEFAULT_PARAMETERS, compute_valid_region, inside_region
 from calib.types import CameraSolution, ViewObservation
 
 TARGET_AGREEMENT = 0.95
 GRID_WIDTH = 60
-# mrcal-calibrate-cameras' --valid-intrinsics-region-parameters defaults:
-# uncertainty threshold 1 x observed noise, mean 0.5, stdev 1.5 x noise, count 3, distance 0 (infinity)
-VALID_REGION_PARAMETERS = (1.0, 0.5, 1.5, 3, 0)
 
 
 def interleaved_halves(views: list[ViewObservation]) -> tuple[list[ViewObservation], list[ViewObservation]]:
@@ -57,37 +55,26 @@ def _optimization_inputs(solution: CameraSolution) -> dict | None:
 def valid_region(model: mrcal.cameramodel, optimization_inputs: dict,
                  distance_m: float | None) -> np.ndarray | None:
     """(K, 2) px contour of the model's valid-intrinsics region: the model's own
-    when it has a non-empty one, else computed with mrcal-calibrate-cameras'
-    thresholds at distance_m (None: infinity, mrcal's default). At infinity
-    a capture taken close to the board is often uncertain everywhere (an empty
-    region), hence the comparison distance."""
+    when it has a non-empty one, else calib.quality.valid_region's (mrcal-
+    calibrate-cameras' thresholds) at distance_m (None: infinity, mrcal's
+    default). At infinity a capture taken close to the board is often
+    uncertain everywhere (an empty region), hence the comparison distance."""
     region = model.valid_intrinsics_region()
     if region is not None and len(region) >= 3:
         return np.asarray(region, float)
-    x = mrcal.optimizer_callback(**optimization_inputs, no_jacobian=True, no_factorization=True)[1]
-    meas = mrcal.measurements_board(optimization_inputs, x=x)
-    noise = float(np.std(meas.ravel())) if meas is not None and meas.size else 1.0
-    a, mean, sd, count, _dist = VALID_REGION_PARAMETERS
-    try:
-        region = np.asarray(mrcal.calibration._compute_valid_intrinsics_region(
-            model, a * noise, mean, sd * noise, count, 0 if distance_m is None else distance_m), float)
-    except (ValueError, RuntimeError, IndexError):  # mrcal finds no contour (uncertain everywhere)
-        return None
-    return region if len(region) >= 3 else None
+    k_unc, k_mean, k_std, k_count, _ = MRCAL_DEFAULT_PARAMETERS
+    computed = compute_valid_region(model, optimization_inputs,
+                                    (k_unc, k_mean, k_std, k_count, 0.0 if distance_m is None else distance_m))
+    c = computed.contour_px
+    return c if c is not None and len(c) >= 3 else None
 
 
 def _inside(q: np.ndarray, region: np.ndarray | None) -> np.ndarray:
-    """(...) bool: pixels q (..., 2) inside a closed contour (K, 2)."""
-    import cv2
-
-    if region is None or len(region) < 3:
+    """(...) bool: pixels q (..., 2) inside a closed contour (K, 2); NaN rows are outside."""
+    if region is None:
         return np.zeros(q.shape[:-1], bool)
-    contour = np.asarray(region, np.float32).reshape(-1, 1, 2)
-    flat = q.reshape(-1, 2)
-    ok = np.isfinite(flat).all(axis=1)
-    out = np.zeros(len(flat), bool)
-    out[ok] = [cv2.pointPolygonTest(contour, (float(x), float(y)), False) >= 0 for x, y in flat[ok]]
-    return out.reshape(q.shape[:-1])
+    ok = np.isfinite(q).all(axis=-1)
+    return inside_region(region, np.where(ok[..., None], q, -1e9)) & ok
 
 
 def _stats(v: np.ndarray) -> dict[str, float | None]:

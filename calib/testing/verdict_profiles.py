@@ -57,21 +57,10 @@ DEFAULT_CANDIDATE = "circle:0.75 mpe_px<=1"
 
 
 def roi_mask(q_px: np.ndarray, imagersize: tuple[int, int], roi: dict[str, Any]) -> np.ndarray:
-    """(...) bool: pixels q_px (..., 2) inside a full, circle or polygon ROI
-    (circle: radius = radius_frac x half the image diagonal, about the image
-    centre; polygon: points_px (K, 2) px)."""
-    if roi["kind"] == "full":
-        return np.ones(q_px.shape[:-1], bool)
-    if roi["kind"] == "polygon":
-        import cv2
+    """(...) bool: pixels q_px (..., 2) inside the ROI (calib.roi.roi_mask, the one the quality figures use)."""
+    from calib.roi import roi_mask as job_roi_mask
 
-        contour = np.asarray(roi["points_px"], np.float32).reshape(-1, 1, 2)
-        flat = np.asarray(q_px, float).reshape(-1, 2)
-        inside = [cv2.pointPolygonTest(contour, (float(x), float(y)), False) >= 0 for x, y in flat]
-        return np.array(inside, bool).reshape(q_px.shape[:-1])
-    w, h = imagersize
-    c = np.array([(w - 1) / 2, (h - 1) / 2])
-    return np.linalg.norm(q_px - c, axis=-1) <= roi["radius_frac"] * np.hypot(w, h) / 2
+    return job_roi_mask(roi, imagersize, q_px)
 
 
 def _coverage_in_roi(counts: np.ndarray, imagersize: tuple[int, int], roi: dict[str, Any]) -> float:
@@ -103,7 +92,8 @@ def capture_figures(result, truth, true_poses: dict[str, np.ndarray] | None,
                            "common": {"p_value": q["p_value"], "reduced_chi2": q["reduced_chi2"],
                                       "rms_px": cam["rms_px"]},
                            "failed_checks": failed_checks(cam.get("solve_checks")),
-                           "document_verdict": bool(q["verdict"]["pass"]), "lensmodel": sol.lensmodel}
+                           "document_verdict": bool(q["verdict"]["pass"]), "document_mpe_px": q["mpe_px"],
+                           "lensmodel": sol.lensmodel}
     if "prediction_surface" not in ex:
         return rec
     qg = ex["prediction_grid_px"]
@@ -152,7 +142,7 @@ def failing_gates(rec: dict[str, Any], cand: Candidate) -> list[dict[str, Any]]:
     return rows
 
 
-def run_capture(spec_dict: dict[str, Any]) -> dict[str, Any]:
+def run_capture(spec_dict: dict[str, Any], config_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """One capture through the job's pipeline; the figures every candidate
     profile needs (capture_figures)."""
     from calib.config import CalibrationConfig
@@ -166,7 +156,7 @@ def run_capture(spec_dict: dict[str, Any]) -> dict[str, Any]:
     # the subset search cannot cold-start a splined model (it needs a seed
     # solution): a job asking for a splined model sets subset none
     subset = {"method": "none"} if "SPLINED" in spec.lensmodel else {}
-    config = CalibrationConfig(board=BOARD, lensmodel=spec.lensmodel, subset=subset)
+    config = CalibrationConfig(board=BOARD, lensmodel=spec.lensmodel, subset=subset, **(config_overrides or {}))
     t0 = time.perf_counter()
     try:
         result = run_pipeline_from_observations(config, [views])

@@ -54,3 +54,12 @@ def test_a_capture_through_the_job_path_is_judged_against_its_truth() -> None:
     # over the full ROI the MPE sees the extrapolation as the truth does
     assert rec_central["figures"]["full"]["mpe_px"] > 2.0
     assert profile_verdict(rec_central, centre)[1] < rec_central["truth"]["full"]
+
+
+def test_a_candidate_profile_judges_as_the_job_does_with_that_roi_and_gates() -> None:
+    spec = CaptureSpec(16, 0.5, 30.0, 0.9, 0.25, "LENSMODEL_OPENCV8", 21)
+    roi, gates = {"kind": "circle", "radius_frac": 0.75}, {"mpe_px": 1.0, "uncertainty_px_at_working_distance": 0.25}
+    rec = run_capture(spec.as_dict(), {"roi": roi, "gates": gates})
+    cand = Candidate("circle:0.75", gates)
+    assert profile_verdict(rec, cand)[0] == rec["document_verdict"]
+    assert abs(rec["figures"]["circle:0.75"]["mpe_px"] - rec["document_mpe_px"]) < 1e-9
