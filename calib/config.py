@@ -10,12 +10,15 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from calib.boards import BoardSpec, parse_board
 from calib.errors import BoardSpecError
 from calib.gate_rules import GATE_RULES
-from calib.roi import Roi, RoiFull, check_roi_fits
+from calib.roi import Roi, RoiCircle, check_roi_fits
 
 # a number given as a JSON number (not a string, not a boolean), finite
 FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 
 DEFAULT_LENSMODEL = "LENSMODEL_OPENCV8"
+# the default region of interest: the central disc of half the half-diagonal,
+# chosen from bench/bench_verdict.py (README "Decisions")
+DEFAULT_ROI_RADIUS_FRAC = 0.5
 # OpenCV's fisheye model (Kannala-Brandt, 4 coefficients): mrcal has no such
 # lens model, so it is only available with backend="opencv" (calib/opencv_fisheye.py).
 OPENCV_FISHEYE = "OPENCV_FISHEYE"
@@ -74,7 +77,7 @@ class CalibrationConfig(BaseModel):
     sigma_px: FiniteFloat | None = Field(None, gt=0)
     working_distance_m: FiniteFloat | None = Field(None, gt=0)
     gates: dict[str, FiniteFloat] = Field(default_factory=dict, max_length=64)
-    roi: Roi = Field(default_factory=RoiFull)
+    roi: Roi = Field(default_factory=lambda: RoiCircle(kind="circle", radius_frac=DEFAULT_ROI_RADIUS_FRAC))
     confidence: FiniteFloat = Field(0.95, gt=0.5, lt=1.0)
     # corners-only input (no images): the imager size (width, height)
     imagersize: tuple[int, int] | None = None

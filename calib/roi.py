@@ -4,7 +4,7 @@ which every maximum / percentile figure of the verdict is taken.
 Kinds (the config key ``roi``; pixel coordinates have (0, 0) at the centre of
 the top-left pixel, x right, y down):
 
-- ``{"kind": "full"}``: the whole image (the default);
+- ``{"kind": "full"}``: the whole image;
 - ``{"kind": "circle", "radius_frac": r}``: a disc about the image centre
   ((W-1)/2, (H-1)/2) of radius r * half-diagonal (half-diagonal =
   sqrt(W^2 + H^2) / 2); r = 1 reaches the image corners;

@@ -82,9 +82,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     q.add_argument("--gate", action="append", default=[], metavar="NAME=VALUE",
                    help="pass/fail gate, repeatable, e.g. --gate mpe_px=0.5")
     q.add_argument("--roi", default=None, metavar="SPEC",
-                   help="region of interest the verdict's figures are taken over: full (default), circle:R "
-                        "(R = fraction of the half-diagonal, about the image centre), rect:X,Y,W,H (fractions "
-                        "of the image), polygon:x1,y1,x2,y2,... (px)")
+                   help="region of interest the verdict's figures are taken over: full, circle:R "
+                        "(R = fraction of the half-diagonal, about the image centre; default circle:0.5), "
+                        "rect:X,Y,W,H (fractions of the image), polygon:x1,y1,x2,y2,... (px)")
     q.add_argument("--confidence", type=float, default=None, metavar="P",
                    help="level of the prediction band the MPE is the half-width of (default 0.95)")
     q.add_argument("--cross-validate", action="store_true",

@@ -32,11 +32,12 @@ from typing import Any
 from calib.errors import ConfigError
 from calib.gate_rules import GATE_RULES
 
+# chosen from bench/bench_verdict.py (README "Decisions"): with the default ROI
+# (calib.config DEFAULT_ROI) the verdict passes captures truly within 1.5 px
+# and fails those beyond; the chi2 gate counts only with a known sigma_px.
 DEFAULT_GATES: dict[str, float] = {
-    "mpe_px": 0.5,
+    "mpe_px": 1.5,
     "alpha": 0.05,
-    "uncertainty_px_at_working_distance": 0.3,
-    "coverage": 0.9,
 }
 
 __all__ = ["DEFAULT_GATES", "GATE_RULES", "NEEDS_KNOWN_SIGMA", "evaluate_gates"]

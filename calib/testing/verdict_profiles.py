@@ -53,7 +53,7 @@ def _candidates() -> list[Candidate]:
 
 
 CANDIDATES = _candidates()
-DEFAULT_CANDIDATE = "circle:0.75 mpe_px<=1"
+DEFAULT_CANDIDATE = "circle:0.5 mpe_px<=1.5"  # the defaults in calib.config / calib.quality.gates
 
 
 def roi_mask(q_px: np.ndarray, imagersize: tuple[int, int], roi: dict[str, Any]) -> np.ndarray:

@@ -20,7 +20,7 @@ def synth():
 
 def test_contract_and_values(synth):
     cfg = CalibrationConfig(board="chessboard:10x8:0.05", lensmodel="LENSMODEL_OPENCV4", sigma_px=0.3,
-                            gates={"mpe_px": 0.8, "alpha": 0.05, "coverage": 0.5})
+                            gates={"mpe_px": 0.8, "alpha": 0.05, "coverage": 0.5}, roi={"kind": "full"})
     doc, extras = assess_camera(synth.solution, synth.observations, cfg.board_spec, cfg)
     assert KEYS <= set(doc)
     assert doc["sigma_source"] == "config" and doc["sigma_px"] == 0.3

@@ -78,7 +78,8 @@ def test_wrong_gates_are_validation_errors(gates: dict) -> None:
 
 def test_config_defaults_and_round_trip() -> None:
     c = CalibrationConfig(board=BOARD)
-    assert c.model_dump(mode="json")["roi"] == {"kind": "full"} and c.confidence == 0.95
+    # the default ROI is the central disc (README Decisions: chosen from bench/bench_verdict.py)
+    assert c.model_dump(mode="json")["roi"] == {"kind": "circle", "radius_frac": 0.5} and c.confidence == 0.95
     c = CalibrationConfig(board=BOARD, roi={"kind": "circle", "radius_frac": 0.5}, gates={"mpe_px": 1},
                           sigma_px=0.3, working_distance_m=1.2, confidence=0.99)
     again = CalibrationConfig.model_validate_json(c.model_dump_json())

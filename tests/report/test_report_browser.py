@@ -89,7 +89,7 @@ def test_no_nan_or_none_on_the_rendered_page(mono_result, tmp_path):
     assert not bad, bad
     assert "not applicable" in seen.text and "sigma_px" in seen.text
     assert "could not be computed" in seen.text  # the null-valued gate says why it fails
-    assert "Next view:" in seen.text and "Region of interest: the whole image" in seen.text
+    assert "Next view:" in seen.text and "Region of interest: a circle of 50 % of the half-diagonal" in seen.text
 
 
 def test_mpe_after_it_plot_has_every_region(mono_result):

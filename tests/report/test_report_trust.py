@@ -55,7 +55,8 @@ def test_trust_block_follows_the_gates_with_every_figure(mono_result, mono_repor
         im = _png(imgs[alt])
         assert im.format == "PNG" and 300 <= im.size[0] <= 420, (alt, im.size)  # small figures
     assert f"MPE = {q['mpe_px']:.3g} px" in trust
-    assert f"{100 * q['coverage']:.0f} % of the cells are covered" in trust
+    where = "" if q["roi"]["kind"] == "full" else " in the region of interest"  # default: the central disc
+    assert f"{100 * q['coverage']:.0f} % of the cells{where} are covered" in trust
     nv = q["next_view"]
     assert nv["available"]
     guidance = html.unescape(re.search(r"<div class=\"guidance\"><b>Next view:</b> (.*?)\.</div>", trust, re.S)[1])
