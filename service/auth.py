@@ -29,7 +29,6 @@ without a station): only for a local demo or development.
 from __future__ import annotations
 
 import json
-import sqlite3
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated
@@ -39,6 +38,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from service.deps import ConnDep, SettingsDep
 from service.errors import ApiError, not_found
+from store.db import Conn
 from store.jobs import Job, get_job
 from store.keys import ApiKey, lookup_token
 
@@ -119,7 +119,7 @@ def bearer_token(request: Request) -> str | None:
     return token
 
 
-def principal_of(request: Request, conn: sqlite3.Connection, auth: str) -> Principal:
+def principal_of(request: Request, conn: Conn, auth: str) -> Principal:
     """Authenticate the request (no scope check). 401 on a missing / bad key."""
     if auth == "off":
         return ANONYMOUS_ADMIN
@@ -165,7 +165,7 @@ SubmitKey = Annotated[Principal, Depends(require("submit"))]
 AdminKey = Annotated[Principal, Depends(require("admin"))]
 
 
-def visible_job(conn: sqlite3.Connection, job_id: str, principal: Principal) -> Job:
+def visible_job(conn: Conn, job_id: str, principal: Principal) -> Job:
     """The job, if it exists and ``principal`` may see it; otherwise the same
     404 either way (no id enumeration across stations)."""
     job = get_job(conn, job_id)

@@ -24,7 +24,6 @@ import hashlib
 import json
 import re
 import shutil
-import sqlite3
 import stat
 import tarfile
 import uuid
@@ -45,6 +44,7 @@ from service.upload import Upload, UploadedFile, receive_multipart, safe_name
 from store import connect
 from store.batches import add_batch_jobs, create_batch
 from store.blobs import BlobStore
+from store.db import Conn
 
 SERIAL_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 CAM_DIRS = ("cam0", "cam1")
@@ -238,7 +238,7 @@ def _run(settings: Settings, principal: Principal, upload: Upload) -> tuple[str,
                 check_images(cams)
         except ApiError as e:
             raise ApiError(e.status, e.code, f"folder {serial!r}: {e.message}", e.detail) from None
-    conn: sqlite3.Connection = connect(settings.db_file)
+    conn: Conn = connect(settings.db_file)
     blobs = BlobStore(settings.blob_dir)
     try:
         batch_id = create_batch(conn, "archive", None if principal.all_stations else principal.station,

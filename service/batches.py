@@ -4,7 +4,6 @@ job per folder of an uploaded archive (service.batch_archive); progress and
 the verdicts before / after, from the jobs and the figures table."""
 from __future__ import annotations
 
-import sqlite3
 from typing import Any
 
 from pydantic import BaseModel, Field
@@ -15,6 +14,7 @@ from service.followup_submit import submit_rerun
 from service.job_config import apply_profile, merge_config, validated_config
 from service.presenters import API, iso
 from store.batches import Batch, add_batch_jobs, batch_counts, batch_jobs, batch_size, create_batch, get_batch, rerun_candidates
+from store.db import Conn
 from store.figures import job_figures
 from store.jobs import get_job
 
@@ -42,7 +42,7 @@ class BatchRequest(BaseModel):
                                 "(merged into the config as its `profile`)")
 
 
-def start_rerun_batch(conn: sqlite3.Connection, principal: Principal, body: BatchRequest, *,
+def start_rerun_batch(conn: Conn, principal: Principal, body: BatchRequest, *,
                       max_attempts: int, since: float | None, until: float | None) -> tuple[str, int]:
     """Create the batch and one re-run per matching calibration. Everything
     that can be refused is checked before anything is written: no match
@@ -84,11 +84,11 @@ def start_rerun_batch(conn: sqlite3.Connection, principal: Principal, body: Batc
     return batch_id, len(parents)
 
 
-def _count(conn: sqlite3.Connection, batch_id: str) -> int:
+def _count(conn: Conn, batch_id: str) -> int:
     return batch_size(conn, batch_id)
 
 
-def visible_batch(conn: sqlite3.Connection, batch_id: str, principal: Principal) -> Batch:
+def visible_batch(conn: Conn, batch_id: str, principal: Principal) -> Batch:
     b = get_batch(conn, batch_id)
     if b is None or not (principal.all_stations or (b.station is not None and b.station == principal.station)):
         raise not_found("batch", batch_id)
@@ -109,7 +109,7 @@ def batch_summary_item(b: Batch, counts: dict[str, int]) -> dict[str, Any]:
             "request": b.request, "progress": progress_of(counts), "links": {"self": f"{BATCHES}/{b.id}"}}
 
 
-def batch_view(conn: sqlite3.Connection, b: Batch) -> dict[str, Any]:
+def batch_view(conn: Conn, b: Batch) -> dict[str, Any]:
     """The GET /api/v1/batches/{id} body: progress, the jobs, and the
     summary table (verdicts before -> after for re-runs)."""
     jobs = batch_jobs(conn, b.id)
@@ -140,5 +140,5 @@ def batch_view(conn: sqlite3.Connection, b: Batch) -> dict[str, Any]:
                                                             if k.split("->")[0] != k.split("->")[1])}}
 
 
-def counts_for(conn: sqlite3.Connection, batches: list[Batch]) -> dict[str, dict[str, int]]:
+def counts_for(conn: Conn, batches: list[Batch]) -> dict[str, dict[str, int]]:
     return batch_counts(conn, [b.id for b in batches])

@@ -49,7 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     wp = sub.add_parser("worker", help="run one worker process (claims and runs jobs)")
     _data_dir_arg(wp)
-    wp.add_argument("--max-jobs", type=int, default=None, help="exit after this many jobs")
+    wp.add_argument("--max-jobs", type=int, default=None, help="exit after this many jobs (SQLite store)")
+    wp.add_argument("--concurrency", type=int, default=1,
+                    help="jobs run at once by this process (PostgreSQL store: a procrastinate worker)")
     wp.set_defaults(func=cmd_worker)
 
     mp = sub.add_parser("migrate", help="apply database migrations")
@@ -65,11 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def cmd_migrate(args: argparse.Namespace) -> int:
-    from store import connect, db_path
+    from store import connect
     from store.migrate import migrate
 
     s = _settings(args)
-    conn = connect(db_path(s.data_dir))
+    conn = connect(s.db_url)
     try:
         done = migrate(conn)
     finally:
@@ -88,13 +90,10 @@ def _worker_options(s: Settings, parent_pid: int | None = None):
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from worker.loop import Worker
+    from worker.__main__ import run_worker
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
-    w = Worker(_worker_options(_settings(args)))
-    w.install_signal_handlers()
-    w.run(max_jobs=args.max_jobs)
-    return w.exit_code
+    return run_worker(_worker_options(_settings(args)), concurrency=args.concurrency, max_jobs=args.max_jobs)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -126,8 +125,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    from store.db import DatabaseConfigError
+    from store.migrate import SchemaMismatch
+
     args = build_parser().parse_args(argv)
-    rc = args.func(args)
+    try:
+        rc = args.func(args)
+    except (DatabaseConfigError, SchemaMismatch) as e:  # bad configuration: say so at start, write nothing
+        print(f"calsvc {args.command}: error: {e}", file=sys.stderr)
+        return 2
     return int(rc or 0)
 
 

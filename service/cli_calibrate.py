@@ -239,15 +239,20 @@ def _with_profile(args: argparse.Namespace, cfg: dict[str, Any]) -> dict[str, An
     config.profile (service.job_config). Raises UsageError."""
     from service.errors import ApiError
     from service.job_config import apply_profile
-    from store import connect, db_path
-    from store.migrate import migrate
+    from store import connect, database_url, db_path
+    from store.db import dialect_of
+    from store.migrate import check_schema, migrate
 
+    url = database_url(args.data_dir)
     path = db_path(args.data_dir)
-    if not path.is_file():
+    if dialect_of(url) == "sqlite" and not path.is_file():
         raise UsageError(f"--profile: no database at {path} (set --data-dir or CALSVC_DATA_DIR)")
-    conn = connect(path)
+    conn = connect(url)
     try:
-        migrate(conn)
+        if dialect_of(url) == "sqlite":
+            migrate(conn)
+        else:
+            check_schema(conn)  # a shared database is upgraded by `calsvc migrate` only
         return apply_profile(conn, {}, {**cfg, "profile": args.profile})
     except ApiError as e:
         raise UsageError(f"--profile: {e.message.removeprefix('config.profile: ')}") from None

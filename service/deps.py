@@ -2,7 +2,6 @@
 blob store (``Annotated`` aliases used by the routers)."""
 from __future__ import annotations
 
-import sqlite3
 from collections.abc import Iterator
 from typing import Annotated
 
@@ -11,14 +10,15 @@ from fastapi import Depends, Request
 from service.settings import Settings
 from store import connect
 from store.blobs import BlobStore
+from store.db import Conn
 
 
 def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_conn(request: Request) -> Iterator[sqlite3.Connection]:
-    conn = connect(request.app.state.settings.db_file)
+def get_conn(request: Request) -> Iterator[Conn]:
+    conn = connect(request.app.state.settings.db_url)
     try:
         yield conn
     finally:
@@ -30,5 +30,5 @@ def get_blobs(request: Request) -> BlobStore:
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
-ConnDep = Annotated[sqlite3.Connection, Depends(get_conn)]
+ConnDep = Annotated[Conn, Depends(get_conn)]
 BlobsDep = Annotated[BlobStore, Depends(get_blobs)]

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import datetime as dt
 import io
-import sqlite3
 import threading
 from collections import OrderedDict
 from typing import Any
@@ -19,6 +18,7 @@ from service.auth import Principal
 from service.errors import ApiError, not_found
 from service.presenters import API, iso
 from store.blobs import BlobStore
+from store.db import Conn
 from store.figures import FigureRow, figure_ids, fleet_rows, job_figures, job_kinds, serial_job_ids
 from store.results import get_result
 
@@ -32,7 +32,7 @@ def _figure_view(r: FigureRow) -> dict[str, Any]:
             "verdict": r.verdict, "failing_gates": r.failing}
 
 
-def versions_of(conn: sqlite3.Connection, serial: str, principal: Principal) -> list[dict[str, Any]]:
+def versions_of(conn: Conn, serial: str, principal: Principal) -> list[dict[str, Any]]:
     """Every calibration version of camera (or rig) ``serial`` the caller may
     see, newest first: one item per job with every camera's figures. 404
     ``not_found`` when there is none (unknown serial and another station's
@@ -84,7 +84,7 @@ class DriftCache:
                 self._items.popitem(last=False)
 
 
-def _models(conn: sqlite3.Connection, blobs: BlobStore, job_id: str) -> tuple[dict[int, Any], dict[str, Any]]:
+def _models(conn: Conn, blobs: BlobStore, job_id: str) -> tuple[dict[int, Any], dict[str, Any]]:
     import mrcal
 
     result = get_result(conn, job_id)
@@ -105,7 +105,7 @@ def _distance(doc_a: dict[str, Any], doc_b: dict[str, Any], cam_a: int, cam_b: i
     return float(np.mean(ds)) if ds else None
 
 
-def drift_of(conn: sqlite3.Connection, blobs: BlobStore, cache: DriftCache, serial: str, principal: Principal,
+def drift_of(conn: Conn, blobs: BlobStore, cache: DriftCache, serial: str, principal: Principal,
              from_id: str | None, to_id: str | None) -> tuple[dict[str, Any], list[CameraDrift]]:
     """The drift document of ``serial`` from version ``from_id`` (default:
     the first) to ``to_id`` (default: the latest) and each camera's drift.
@@ -175,7 +175,7 @@ def _day(t: float) -> str:
     return dt.datetime.fromtimestamp(t, dt.UTC).date().isoformat()
 
 
-def fleet_stats(conn: sqlite3.Connection, principal: Principal, *, station: str | None, since: float | None,
+def fleet_stats(conn: Conn, principal: Principal, *, station: str | None, since: float | None,
                 until: float | None, lensmodel: str | None, imagersize: tuple[int, int] | None,
                 group_by: str, z_limit: float = Z_LIMIT) -> dict[str, Any]:
     """Counts, pass rate, failing gates by frequency, median and MAD of the

@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import sqlite3
 from typing import Any
 
 import numpy as np
@@ -19,6 +18,7 @@ from service.job_config import apply_profile, validated_config
 from service.submit import check_images, check_roi_in_images
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
+from store.db import Conn
 from store.followups import NewFollowupJob, create_followup_job, job_kind
 from store.jobs import Job, NewInput, job_inputs
 from store.results import get_result
@@ -35,14 +35,14 @@ def _require_finished(parent: Job, *, succeeded: bool) -> None:
                        {"status": parent.status})
 
 
-def _require_kind(conn: sqlite3.Connection, parent: Job, kinds: tuple[str, ...], what: str) -> None:
+def _require_kind(conn: Conn, parent: Job, kinds: tuple[str, ...], what: str) -> None:
     kind = (job_kind(conn, parent.id) or ("calibration", None))[0]
     if kind not in kinds:
         raise ApiError(422, "not_a_calibration", f"job {parent.id!r} is a {kind} job; {what} needs a "
                        f"{' or '.join(kinds)} job", {"kind": kind})
 
 
-def require_stereo_rig(conn: sqlite3.Connection, parent: Job) -> None:
+def require_stereo_rig(conn: Conn, parent: Job) -> None:
     """422 ``not_a_calibration`` unless a calibration (or a selfcal version of
     one); 422 ``not_stereo`` for a mono calibration; 409 ``not_ready`` until
     it succeeded."""
@@ -56,7 +56,7 @@ def require_stereo_rig(conn: sqlite3.Connection, parent: Job) -> None:
         raise ApiError(409, "not_ready", f"calibration {parent.id!r} has no stored rig models")
 
 
-def submit_rerun(conn: sqlite3.Connection, parent: Job, change: dict[str, Any], *, max_attempts: int) -> str:
+def submit_rerun(conn: Conn, parent: Job, change: dict[str, Any], *, max_attempts: int) -> str:
     """A re-run of ``parent`` with ``change`` merged over its config (its
     acceptance profile stays the parent's pinned version unless ``change``
     names one: service.job_config.apply_profile); it reuses the parent's
@@ -134,7 +134,7 @@ def uploaded_pairs(blobs: BlobStore, upload: Upload) -> list[NewInput]:
     return out
 
 
-def submit_error_model(conn: sqlite3.Connection, blobs: BlobStore, parent: Job, upload: Upload, *,
+def submit_error_model(conn: Conn, blobs: BlobStore, parent: Job, upload: Upload, *,
                        max_attempts: int) -> str:
     from calib.stereo_errors.model import DEFAULT_OPTIONS
 
@@ -193,7 +193,7 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def submit_selfcal(conn: sqlite3.Connection, blobs: BlobStore, parent: Job, upload: Upload, *,
+def submit_selfcal(conn: Conn, blobs: BlobStore, parent: Job, upload: Upload, *,
                    max_attempts: int) -> str:
     from calib.selfcal.rig import DEFAULT_OPTIONS
 

@@ -13,7 +13,6 @@ version is a 422 ``unknown_profile`` before anything is stored.
 from __future__ import annotations
 
 import json
-import sqlite3
 from typing import Any
 
 from pydantic import ValidationError
@@ -21,6 +20,7 @@ from pydantic import ValidationError
 from calib.config import CalibrationConfig
 from service.errors import ApiError
 from service.presenters import iso
+from store.db import Conn
 from store.profiles import Profile, check_name, get_profile, parse_ref, profile_versions, put_profile
 
 # the job config keys a profile may hold (the ones CalibrationConfig has are
@@ -88,7 +88,7 @@ def profile_config(data: Any) -> dict[str, Any]:
     return config.model_dump(mode="json", include=keys)
 
 
-def find_profile(conn: sqlite3.Connection, ref: Any) -> Profile:
+def find_profile(conn: Conn, ref: Any) -> Profile:
     """The profile version ``ref`` names; 422 ``invalid_config`` for a malformed
     reference, 422 ``unknown_profile`` for an unknown name or version."""
     try:
@@ -105,7 +105,7 @@ def find_profile(conn: sqlite3.Connection, ref: Any) -> Profile:
     return profile
 
 
-def apply_profile(conn: sqlite3.Connection, base: dict[str, Any], explicit: dict[str, Any],
+def apply_profile(conn: Conn, base: dict[str, Any], explicit: dict[str, Any],
                   default_ref: str | None = None) -> dict[str, Any]:
     """``explicit`` merged over ``base``, with the profile's keys between them
     when a profile applies: ``explicit["profile"]`` if the key is there (None:
@@ -124,13 +124,13 @@ def apply_profile(conn: sqlite3.Connection, base: dict[str, Any], explicit: dict
     return out
 
 
-def resolve_config(conn: sqlite3.Connection, explicit: dict[str, Any], default_ref: str | None = None
+def resolve_config(conn: Conn, explicit: dict[str, Any], default_ref: str | None = None
                    ) -> CalibrationConfig:
     """A submitted config resolved against its profile (module docstring) and validated."""
     return validated_config(apply_profile(conn, {}, explicit, default_ref))
 
 
-def save_profile(conn: sqlite3.Connection, name: Any, config: Any, description: Any = "",
+def save_profile(conn: Conn, name: Any, config: Any, description: Any = "",
                  created_by: str | None = None) -> tuple[Profile, bool]:
     """Validate and store a profile (store.profiles.put_profile: a changed
     config is the next version). (version, created); 422 ``invalid_profile``."""

@@ -2,9 +2,9 @@
 from __future__ import annotations
 
 import datetime as dt
-import sqlite3
 from typing import Any
 
+from store.db import Conn
 from store.figures import document_verdict
 from store.jobs import Job, job_inputs
 from store.results import get_result
@@ -45,7 +45,7 @@ def progress_of(job: Job) -> dict[str, Any]:
     return {"stage": job.progress_stage, "done": job.progress_done, "total": job.progress_total}
 
 
-def job_view(conn: sqlite3.Connection, job: Job) -> dict[str, Any]:
+def job_view(conn: Conn, job: Job) -> dict[str, Any]:
     """The full GET /api/v1/calibrations/{id} body."""
     result = get_result(conn, job.id) if job.status == "succeeded" else None
     counts: dict[int, int] = {}

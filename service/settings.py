@@ -14,6 +14,13 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CALSVC_", extra="ignore")
 
     data_dir: Path = Field(Path("./var"), description="Data dir: the SQLite database and the blob directory.")
+    database_url: str | None = Field(None, description="Database: `sqlite:///PATH` or `postgresql://USER@HOST:PORT/DB`"
+                                     " (default: the SQLite file in the data dir). On PostgreSQL jobs run on"
+                                     " procrastinate's queue; `?schema=NAME` selects a schema, `{data_dir}` in the"
+                                     " URL is replaced by a tag of the data dir.")
+    database_pool_size: int = Field(8, ge=1, le=200, description="PostgreSQL connections per process (pool size).")
+    blob_dir: Path | None = Field(None, description="Blob directory, shared by every host of a cluster"
+                                  " (default: `<data-dir>/blobs`).")
     host: str = Field("127.0.0.1", description="`calsvc serve` listen address.")
     port: int = Field(8000, ge=0, le=65535, description="`calsvc serve` listen port.")
     workers: int = Field(2, ge=0, le=64, description="Worker processes started by `calsvc serve`.")
@@ -59,14 +66,11 @@ class Settings(BaseSettings):
                                      "receive (429 after).")
 
     @property
-    def db_file(self) -> Path:
-        from store import db_path
+    def db_url(self) -> str:
+        """The database URL (``CALSVC_DATABASE_URL`` or the data dir's SQLite file)."""
+        from store import database_url
 
-        return db_path(self.data_dir)
-
-    @property
-    def blob_dir(self) -> Path:
-        return self.data_dir / "blobs"
+        return database_url(self.data_dir)
 
     @property
     def upload_tmp_dir(self) -> Path:

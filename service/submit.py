@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import sqlite3
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +21,7 @@ from service.job_checks import check_job_config
 from service.job_config import config_object, resolve_config, validated_config
 from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
+from store.db import Conn
 from store.jobs import IdempotencyConflict, NewInput, NewJob, create_job
 
 FILE_FIELDS = {"images", "cam0", "cam1", "corners"}
@@ -34,7 +34,7 @@ class Submitted:
     created: bool
 
 
-def parse_config(upload: Upload, conn: sqlite3.Connection | None = None,
+def parse_config(upload: Upload, conn: Conn | None = None,
                  default_profile: str | None = None) -> CalibrationConfig:
     """The upload's ``config`` resolved against its acceptance profile (or
     ``default_profile``, the key's) and validated (service.job_config); 422
@@ -144,7 +144,7 @@ def request_digest(config_text: str, kind: str, cams: list[list[UploadedFile]]) 
     return h.hexdigest()
 
 
-def submit(conn: sqlite3.Connection, blobs: BlobStore, upload: Upload, *, max_attempts: int,
+def submit(conn: Conn, blobs: BlobStore, upload: Upload, *, max_attempts: int,
            idempotency_key: str | None = None, idempotency_scope: str = "",
            station: str | None = None, default_profile: str | None = None,
            max_pixels: int | None = None) -> Submitted:

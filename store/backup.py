@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from store.blobs import CHUNK, BlobStore
-from store.db import DB_FILENAME, connect, db_path
+from store.db import DB_FILENAME, connect, database_url, db_path
 from store.migrate import applied_versions, migrate
 from store.results import referenced_blobs
 
@@ -56,6 +56,7 @@ def backup_data_dir(data_dir: Path | str, dest: Path | str) -> BackupReport:
     """Back ``data_dir`` up into the new or empty directory ``dest``."""
     t0 = time.monotonic()
     data_dir, dest = Path(data_dir), Path(dest)
+    _sqlite_only(data_dir)
     src_db = db_path(data_dir)
     if not src_db.is_file():
         raise BackupError(f"no database in {data_dir}")
@@ -63,7 +64,7 @@ def backup_data_dir(data_dir: Path | str, dest: Path | str) -> BackupReport:
         raise BackupError(f"{dest} is not empty")
     dest.mkdir(parents=True, exist_ok=True)
     tmp_db = dest / (DB_FILENAME + ".partial")
-    src = connect(src_db)
+    src = sqlite3.connect(str(src_db), timeout=10)
     try:
         out = sqlite3.connect(str(tmp_db))
         try:
@@ -120,6 +121,7 @@ def restore_data_dir(src: Path | str, data_dir: Path | str) -> RestoreReport:
         raise BackupError(f"{src}: unknown backup format {manifest.get('format')!r}")
     if _file_sha256(src / DB_FILENAME) != manifest["db_sha256"]:
         raise BackupError(f"{src / DB_FILENAME} does not match the manifest (damaged backup)")
+    _sqlite_only(data_dir)
     target = db_path(data_dir)
     if target.exists() or target.with_name(target.name + "-wal").exists():
         raise BackupError(f"{data_dir} already holds a database; restore into a fresh data dir")
@@ -207,3 +209,9 @@ def _write_atomic(path: Path, data: bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def _sqlite_only(data_dir: Path) -> None:
+    if not database_url(data_dir).startswith("sqlite:"):
+        raise BackupError("calsvc backup/restore handle the embedded SQLite store; on PostgreSQL back the"
+                          " database up with pg_dump and the blob directory with a file copy (README)")

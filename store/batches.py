@@ -4,13 +4,12 @@ an uploaded archive. Its progress is read from its jobs' states."""
 from __future__ import annotations
 
 import json
-import sqlite3
 import time
 import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 
 
 @dataclass(frozen=True)
@@ -32,7 +31,7 @@ class BatchJob:
     created_at: float
 
 
-def create_batch(conn: sqlite3.Connection, kind: str, station: str | None, request: dict[str, Any],
+def create_batch(conn: Conn, kind: str, station: str | None, request: dict[str, Any],
                  now: float | None = None) -> str:
     now = time.time() if now is None else now
     batch_id = uuid.uuid4().hex
@@ -42,7 +41,7 @@ def create_batch(conn: sqlite3.Connection, kind: str, station: str | None, reque
     return batch_id
 
 
-def add_batch_jobs(conn: sqlite3.Connection, batch_id: str, jobs: list[tuple[str, str | None, str]],
+def add_batch_jobs(conn: Conn, batch_id: str, jobs: list[tuple[str, str | None, str]],
                    start: int = 0) -> None:
     """Record (job id, source calibration id or None, label) rows in order."""
     with write_tx(conn):
@@ -51,25 +50,25 @@ def add_batch_jobs(conn: sqlite3.Connection, batch_id: str, jobs: list[tuple[str
                          (batch_id, job_id, start + i, source, label))
 
 
-def get_batch(conn: sqlite3.Connection, batch_id: str) -> Batch | None:
+def get_batch(conn: Conn, batch_id: str) -> Batch | None:
     row = conn.execute("SELECT * FROM batches WHERE id = ?", (batch_id,)).fetchone()
     return None if row is None else _batch(row)
 
 
-def list_batches(conn: sqlite3.Connection, station: str | None = None, limit: int = 50) -> list[Batch]:
+def list_batches(conn: Conn, station: str | None = None, limit: int = 50) -> list[Batch]:
     """Newest first; only ``station``'s when given."""
     sql = "SELECT * FROM batches" + (" WHERE station = ?" if station is not None else "")
     args: list[Any] = [station] if station is not None else []
     return [_batch(r) for r in conn.execute(sql + " ORDER BY created_at DESC, id DESC LIMIT ?", (*args, limit))]
 
 
-def batch_jobs(conn: sqlite3.Connection, batch_id: str) -> list[BatchJob]:
+def batch_jobs(conn: Conn, batch_id: str) -> list[BatchJob]:
     rows = conn.execute("SELECT b.job_id, b.position, b.source_id, b.label, j.status, j.created_at FROM batch_jobs b"
                         " JOIN jobs j ON j.id = b.job_id WHERE b.batch_id = ? ORDER BY b.position", (batch_id,))
     return [BatchJob(r[0], r[1], r[2], r[3], r[4], r[5]) for r in rows]
 
 
-def batch_counts(conn: sqlite3.Connection, batch_ids: list[str]) -> dict[str, dict[str, int]]:
+def batch_counts(conn: Conn, batch_ids: list[str]) -> dict[str, dict[str, int]]:
     """batch id -> {status: count} of its jobs."""
     out: dict[str, dict[str, int]] = {b: {} for b in batch_ids}
     if not batch_ids:
@@ -82,7 +81,7 @@ def batch_counts(conn: sqlite3.Connection, batch_ids: list[str]) -> dict[str, di
     return out
 
 
-def rerun_candidates(conn: sqlite3.Connection, *, station: str | None, since: float | None, until: float | None,
+def rerun_candidates(conn: Conn, *, station: str | None, since: float | None, until: float | None,
                      serials: list[str] | None, limit: int) -> list[str]:
     """Ids of succeeded calibration jobs (not re-runs themselves) matching
     the filter, oldest first, at most ``limit`` + 1 (so a caller can tell
@@ -106,9 +105,9 @@ def rerun_candidates(conn: sqlite3.Connection, *, station: str | None, since: fl
     return [r[0] for r in conn.execute(sql, (*args, limit + 1))]
 
 
-def _batch(row: sqlite3.Row) -> Batch:
+def _batch(row: Any) -> Batch:
     return Batch(row["id"], row["kind"], row["station"], json.loads(row["request"]), row["created_at"])
 
 
-def batch_size(conn: sqlite3.Connection, batch_id: str) -> int:
+def batch_size(conn: Conn, batch_id: str) -> int:
     return int(conn.execute("SELECT COUNT(*) FROM batch_jobs WHERE batch_id = ?", (batch_id,)).fetchone()[0])

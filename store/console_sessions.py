@@ -4,13 +4,12 @@ revoking the key ends its sessions too (service.console checks the key)."""
 from __future__ import annotations
 
 import secrets
-import sqlite3
 import time
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 
 
-def start_session(conn: sqlite3.Connection, key_id: str, lifetime_s: float, now: float | None = None) -> str:
+def start_session(conn: Conn, key_id: str, lifetime_s: float, now: float | None = None) -> str:
     now = time.time() if now is None else now
     sid = secrets.token_hex(16)
     with write_tx(conn):
@@ -20,7 +19,7 @@ def start_session(conn: sqlite3.Connection, key_id: str, lifetime_s: float, now:
     return sid
 
 
-def session_key(conn: sqlite3.Connection, sid: str, now: float | None = None) -> str | None:
+def session_key(conn: Conn, sid: str, now: float | None = None) -> str | None:
     """The key id of a live session (not ended, not expired), or None."""
     now = time.time() if now is None else now
     row = conn.execute("SELECT key_id FROM console_sessions WHERE id = ? AND ended_at IS NULL AND expires_at > ?",
@@ -28,7 +27,7 @@ def session_key(conn: sqlite3.Connection, sid: str, now: float | None = None) ->
     return None if row is None else row[0]
 
 
-def end_session(conn: sqlite3.Connection, sid: str, now: float | None = None) -> None:
+def end_session(conn: Conn, sid: str, now: float | None = None) -> None:
     now = time.time() if now is None else now
     with write_tx(conn):
         conn.execute("UPDATE console_sessions SET ended_at = ? WHERE id = ? AND ended_at IS NULL", (now, sid))

@@ -16,6 +16,8 @@ import sqlite3
 from dataclasses import dataclass
 from typing import Any
 
+from store.db import Conn
+
 
 @dataclass(frozen=True)
 class CameraFigures:
@@ -108,7 +110,7 @@ COLUMNS = ("job_id", "camera", "serial", "station", "mode", "created_at", "lensm
 CALIBRATION_KINDS = ("calibration", "selfcal")
 
 
-def write_figures(conn: sqlite3.Connection, job_id: str, document: dict[str, Any]) -> int:
+def write_figures(conn: Conn, job_id: str, document: dict[str, Any]) -> int:
     """Inside the caller's write transaction: replace the figures rows of
     ``job_id`` from its result ``document``. Returns the rows written."""
     job = conn.execute("SELECT station, mode, created_at, kind FROM jobs WHERE id = ?", (job_id,)).fetchone()
@@ -129,7 +131,7 @@ def write_figures(conn: sqlite3.Connection, job_id: str, document: dict[str, Any
     return n
 
 
-def backfill_figures(conn: sqlite3.Connection) -> int:
+def backfill_figures(conn: Conn) -> int:
     """Inside the caller's write transaction: figures rows for every
     succeeded job with a result and no rows yet. Returns the jobs filled."""
     rows = conn.execute(
@@ -172,7 +174,7 @@ def _rows(cur: sqlite3.Cursor) -> list[FigureRow]:
     return [FigureRow(**{k: r[k] for k in COLUMNS}) for r in cur.fetchall()]
 
 
-def serial_history(conn: sqlite3.Connection, serial: str, station: str | None = None) -> list[FigureRow]:
+def serial_history(conn: Conn, serial: str, station: str | None = None) -> list[FigureRow]:
     """Every figures row of camera ``serial`` (a rig's serial names one of
     its cameras), newest first; only ``station``'s when given."""
     sql = f"SELECT {', '.join(COLUMNS)} FROM camera_figures WHERE serial = ?"
@@ -183,7 +185,7 @@ def serial_history(conn: sqlite3.Connection, serial: str, station: str | None = 
     return _rows(conn.execute(sql + " ORDER BY created_at DESC, job_id DESC, camera", args))
 
 
-def job_figures(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, list[FigureRow]]:
+def job_figures(conn: Conn, job_ids: list[str]) -> dict[str, list[FigureRow]]:
     """job id -> its figures rows in camera order."""
     out: dict[str, list[FigureRow]] = {}
     for i in range(0, len(job_ids), 500):
@@ -198,7 +200,7 @@ def job_figures(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, list[
 FLEET_COLUMNS = ("id", "station", "created_at", "verdict", "failing_gates", "fx", "fy", "cx", "cy", "rms_px", "mpe_px")
 
 
-def fleet_rows(conn: sqlite3.Connection, *, station: str | None = None, since: float | None = None,
+def fleet_rows(conn: Conn, *, station: str | None = None, since: float | None = None,
                until: float | None = None, lensmodel: str | None = None,
                imagersize: tuple[int, int] | None = None) -> list[tuple[Any, ...]]:
     """Plain tuples (FLEET_COLUMNS order) of the figures rows matching the
@@ -228,7 +230,7 @@ def fleet_rows(conn: sqlite3.Connection, *, station: str | None = None, since: f
     return cur.fetchall()
 
 
-def figure_ids(conn: sqlite3.Connection, ids: list[int]) -> dict[int, tuple[str, int, str | None, str | None, float]]:
+def figure_ids(conn: Conn, ids: list[int]) -> dict[int, tuple[str, int, str | None, str | None, float]]:
     """figures row id -> (job id, camera, serial, station, created_at)."""
     out = {}
     for i in range(0, len(ids), 500):
@@ -239,7 +241,7 @@ def figure_ids(conn: sqlite3.Connection, ids: list[int]) -> dict[int, tuple[str,
     return out
 
 
-def serial_job_ids(conn: sqlite3.Connection, serial: str, station: str | None = None) -> list[str]:
+def serial_job_ids(conn: Conn, serial: str, station: str | None = None) -> list[str]:
     """Ids of the jobs with a figures row for camera ``serial`` (only
     ``station``'s when given), newest first."""
     sql = "SELECT DISTINCT job_id, created_at FROM camera_figures WHERE serial = ?"
@@ -250,7 +252,7 @@ def serial_job_ids(conn: sqlite3.Connection, serial: str, station: str | None = 
     return [r[0] for r in conn.execute(sql + " ORDER BY created_at DESC, job_id DESC", args)]
 
 
-def job_kinds(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, tuple[str, str | None]]:
+def job_kinds(conn: Conn, job_ids: list[str]) -> dict[str, tuple[str, str | None]]:
     """job id -> (kind, parent id)."""
     out: dict[str, tuple[str, str | None]] = {}
     for i in range(0, len(job_ids), 500):

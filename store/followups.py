@@ -12,13 +12,13 @@ report) is one transaction too, conditional on the claim still owning it.
 from __future__ import annotations
 
 import json
-import sqlite3
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 from store.jobs import Claim, NewInput, insert_inputs, new_job_id
+from store.queue import defer
 from store.results import ResultSet, mark_succeeded, put_section, replace_result_set
 
 KINDS = ("calibration", "stereo_error_model", "selfcal")
@@ -57,7 +57,7 @@ class FollowupInfo:
     input_source: str
 
 
-def create_followup_job(conn: sqlite3.Connection, job: NewFollowupJob, now: float | None = None) -> str:
+def create_followup_job(conn: Conn, job: NewFollowupJob, now: float | None = None) -> str:
     """Insert the job row (with kind and parent), its inputs and options in
     ONE transaction; returns the new job id. Blob files must exist."""
     if job.kind not in KINDS:
@@ -76,16 +76,17 @@ def create_followup_job(conn: sqlite3.Connection, job: NewFollowupJob, now: floa
             " VALUES (?, ?, ?, ?, ?)",
             (job_id, job.parent_id, json.dumps(job.options),
              None if job.correspondences is None else json.dumps(job.correspondences), job.input_source))
+        defer(conn, job_id, job.kind, job.parent_id)
     return job_id
 
 
-def job_kind(conn: sqlite3.Connection, job_id: str) -> tuple[str, str | None] | None:
+def job_kind(conn: Conn, job_id: str) -> tuple[str, str | None] | None:
     """(kind, parent_id) of a job, or None if unknown."""
     row = conn.execute("SELECT kind, parent_id FROM jobs WHERE id = ?", (job_id,)).fetchone()
     return None if row is None else (row["kind"], row["parent_id"])
 
 
-def followup_info(conn: sqlite3.Connection, job_id: str) -> FollowupInfo | None:
+def followup_info(conn: Conn, job_id: str) -> FollowupInfo | None:
     row = conn.execute("SELECT j.kind, d.* FROM derived_jobs d JOIN jobs j ON j.id = d.job_id"
                        " WHERE d.job_id = ?", (job_id,)).fetchone()
     if row is None:
@@ -96,7 +97,7 @@ def followup_info(conn: sqlite3.Connection, job_id: str) -> FollowupInfo | None:
                        input_source=row["input_source"])
 
 
-def children(conn: sqlite3.Connection, job_id: str) -> list[dict[str, Any]]:
+def children(conn: Conn, job_id: str) -> list[dict[str, Any]]:
     """Follow-up jobs of ``job_id``, oldest first: {id, kind, status, created_at}."""
     rows = conn.execute("SELECT id, kind, status, created_at FROM jobs WHERE parent_id = ?"
                         " ORDER BY created_at, id", (job_id,)).fetchall()
@@ -122,7 +123,7 @@ class FollowupCompletion:
     parent_sections: list[tuple[str, str, int]] = field(default_factory=list)
 
 
-def complete_followup_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, extra: FollowupCompletion,
+def complete_followup_job(conn: Conn, claim: Claim, result: ResultSet, extra: FollowupCompletion,
                          now: float | None = None) -> bool:
     """As store.results.complete_job, plus ``extra``, in ONE transaction.
     False (nothing written) if ``claim`` no longer owns the job."""
@@ -155,12 +156,12 @@ def complete_followup_job(conn: sqlite3.Connection, claim: Claim, result: Result
     return True
 
 
-def _root_and_version(conn: sqlite3.Connection, job_id: str) -> tuple[str, int]:
+def _root_and_version(conn: Conn, job_id: str) -> tuple[str, int]:
     row = conn.execute("SELECT root_id, version FROM calibration_versions WHERE job_id = ?", (job_id,)).fetchone()
     return (job_id, 1) if row is None else (row["root_id"], row["version"])
 
 
-def version_info(conn: sqlite3.Connection, job_id: str) -> dict[str, Any]:
+def version_info(conn: Conn, job_id: str) -> dict[str, Any]:
     """{"root_id", "version", "parent_id", "reason", "versions": [{job_id,
     version, reason, created_at}]} of the rig lineage ``job_id`` belongs to
     (a plain calibration is version 1 of its own lineage)."""
@@ -173,7 +174,7 @@ def version_info(conn: sqlite3.Connection, job_id: str) -> dict[str, Any]:
             "versions": [{"job_id": root, "version": 1, "reason": "calibration"}] + [dict(r) for r in rows]}
 
 
-def latest_error_model(conn: sqlite3.Connection, calibration_id: str) -> tuple[str, dict[str, Any], float] | None:
+def latest_error_model(conn: Conn, calibration_id: str) -> tuple[str, dict[str, Any], float] | None:
     """(job id, document, created_at) of the newest stereo error model of a
     calibration, or None."""
     row = conn.execute("SELECT job_id, document, created_at FROM stereo_error_models WHERE calibration_id = ?"

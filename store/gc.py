@@ -2,12 +2,11 @@
 uploads or crashed workers: harmless, but they take disk space)."""
 from __future__ import annotations
 
-import sqlite3
 import time
 from dataclasses import dataclass
 
 from store.blobs import BlobStore
-from store.db import write_tx
+from store.db import Conn, write_tx
 from store.results import referenced_blobs
 
 
@@ -19,7 +18,7 @@ class GcReport:
     tmp_removed: int
 
 
-def collect_garbage(conn: sqlite3.Connection, blobs: BlobStore, *, older_than_seconds: float = 3600.0,
+def collect_garbage(conn: Conn, blobs: BlobStore, *, older_than_seconds: float = 3600.0,
                     now: float | None = None) -> GcReport:
     """Remove unreferenced blob files (and ``blobs`` rows) and stale temp
     files, all older than ``older_than_seconds`` -- the age guard spares

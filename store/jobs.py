@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import base64
 import json
-import sqlite3
 import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
+from store.queue import defer
 
 TERMINAL = ("succeeded", "failed", "cancelled")
 STATUSES = ("queued", "running") + TERMINAL
@@ -96,7 +96,7 @@ def new_job_id() -> str:
     return uuid.uuid4().hex
 
 
-def create_job(conn: sqlite3.Connection, job: NewJob, now: float | None = None) -> tuple[str, bool]:
+def create_job(conn: Conn, job: NewJob, now: float | None = None) -> tuple[str, bool]:
     """Insert the job, its inputs (and their blob rows) and camera serials in
     ONE transaction. Returns (job id, created). With an idempotency key seen
     before: the earlier job's id and created=False if the request digest
@@ -119,10 +119,11 @@ def create_job(conn: sqlite3.Connection, job: NewJob, now: float | None = None) 
             (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station,
              job.idempotency_scope, job.idempotency_key, job.request_sha256, job.max_attempts, now, now))
         insert_inputs(conn, job_id, job.inputs, job.camera_serials, now)
+        defer(conn, job_id, "calibration", None)
     return job_id, True
 
 
-def create_jobs(conn: sqlite3.Connection, jobs: list[tuple[NewJob, float]]) -> list[str]:
+def create_jobs(conn: Conn, jobs: list[tuple[NewJob, float]]) -> list[str]:
     """Bulk import: insert (job, creation time) pairs without idempotency
     keys in ONE transaction; their ids in order."""
     ids = []
@@ -138,7 +139,7 @@ def create_jobs(conn: sqlite3.Connection, jobs: list[tuple[NewJob, float]]) -> l
     return ids
 
 
-def insert_inputs(conn: sqlite3.Connection, job_id: str, inputs: list[NewInput], camera_serials: list[str],
+def insert_inputs(conn: Conn, job_id: str, inputs: list[NewInput], camera_serials: list[str],
                   now: float) -> None:
     """Inside the caller's write transaction: a new job's input rows (and
     their blob rows) and camera serials."""
@@ -153,12 +154,18 @@ def insert_inputs(conn: sqlite3.Connection, job_id: str, inputs: list[NewInput],
         conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES (?, ?, ?)", (job_id, cam, serial))
 
 
-def get_job(conn: sqlite3.Connection, job_id: str) -> Job | None:
+def job_status(conn: Conn, job_id: str) -> str | None:
+    """The job's status (None: no such job)."""
+    row = conn.execute("SELECT status FROM jobs WHERE id = ?", (job_id,)).fetchone()
+    return None if row is None else str(row[0])
+
+
+def get_job(conn: Conn, job_id: str) -> Job | None:
     row = conn.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
     return None if row is None else _job(conn, row)
 
 
-def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_serial: str | None = None,
+def list_jobs(conn: Conn, *, station: str | None = None, camera_serial: str | None = None,
               limit: int = 50, cursor: str | None = None, statuses: list[str] | None = None,
               since: float | None = None, until: float | None = None, verdict: str | None = None,
               result_filter: Callable[[dict[str, Any]], bool] | None = None) -> tuple[list[Job], str | None]:
@@ -224,7 +231,7 @@ def list_jobs(conn: sqlite3.Connection, *, station: str | None = None, camera_se
     return page, nxt
 
 
-def result_documents(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, dict[str, Any]]:
+def result_documents(conn: Conn, job_ids: list[str]) -> dict[str, dict[str, Any]]:
     """job id -> its result document, for those of ``job_ids`` that have one."""
     out: dict[str, dict[str, Any]] = {}
     for i in range(0, len(job_ids), 500):
@@ -235,7 +242,7 @@ def result_documents(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, 
     return out
 
 
-def result_model_cameras(conn: sqlite3.Connection, job_ids: list[str]) -> dict[str, list[int]]:
+def result_model_cameras(conn: Conn, job_ids: list[str]) -> dict[str, list[int]]:
     """job id -> the cameras it has model files for (jobs without any left out)."""
     out: dict[str, list[int]] = {}
     for i in range(0, len(job_ids), 500):
@@ -272,14 +279,14 @@ class JobInput:
     height: int | None
 
 
-def job_inputs(conn: sqlite3.Connection, job_id: str) -> list[JobInput]:
+def job_inputs(conn: Conn, job_id: str) -> list[JobInput]:
     """The job's files, by camera then upload order."""
     rows = conn.execute("SELECT camera, idx, kind, name, sha256, size_bytes, width, height FROM job_inputs"
                         " WHERE job_id = ? ORDER BY camera, idx", (job_id,)).fetchall()
     return [JobInput(**dict(r)) for r in rows]
 
 
-def progress_history(conn: sqlite3.Connection, job_id: str) -> list[dict[str, Any]]:
+def progress_history(conn: Conn, job_id: str) -> list[dict[str, Any]]:
     rows = conn.execute("SELECT attempt, stage, done, total, at FROM job_progress WHERE job_id = ?"
                         " ORDER BY id", (job_id,)).fetchall()
     return [dict(r) for r in rows]
@@ -301,7 +308,7 @@ class Claim:
     parent_id: str | None = None  # the stored calibration a follow-up job starts from
 
 
-def claim_job(conn: sqlite3.Connection, worker_id: str, lease_seconds: float,
+def claim_job(conn: Conn, worker_id: str, lease_seconds: float,
               now: float | None = None) -> Claim | None:
     """Atomically take the oldest queued job (one UPDATE ... RETURNING)."""
     now = time.time() if now is None else now
@@ -319,23 +326,56 @@ def claim_job(conn: sqlite3.Connection, worker_id: str, lease_seconds: float,
                  json.loads(row["config"]), row["kind"], row["parent_id"])
 
 
+def claim_job_by_id(conn: Conn, job_id: str, worker_id: str, lease_seconds: float,
+                    now: float | None = None) -> Claim | str:
+    """Take job ``job_id`` for a queue task (PostgreSQL + procrastinate).
+    Returns the Claim, or why not: "done" (terminal or unknown: nothing to
+    do), "busy" (another live task holds an unexpired lease: try later), or
+    "exhausted" (a stalled job that used ``max_attempts``: failed now with
+    ``worker_lost``)."""
+    now = time.time() if now is None else now
+    with write_tx(conn, durable=False):
+        row = conn.execute("SELECT status, attempts, max_attempts, lease_expires_at FROM jobs WHERE id = ?",
+                           (job_id,)).fetchone()
+        if row is None or row["status"] in TERMINAL:
+            return "done"
+        if row["status"] == "running":
+            if row["lease_expires_at"] is not None and row["lease_expires_at"] >= now:
+                return "busy"
+            if row["attempts"] >= row["max_attempts"]:
+                conn.execute(
+                    "UPDATE jobs SET status = 'failed', error_code = 'worker_lost',"
+                    " error_message = 'the worker running this job stopped ' || attempts || ' time(s); giving up',"
+                    " worker_id = NULL, lease_expires_at = NULL, finished_at = ?, updated_at = ? WHERE id = ?",
+                    (now, now, job_id))
+                return "exhausted"
+        row = conn.execute(
+            "UPDATE jobs SET status = 'running', worker_id = ?, attempts = attempts + 1,"
+            " lease_expires_at = ?, started_at = COALESCE(started_at, ?), updated_at = ?,"
+            " error_code = NULL, error_message = NULL, error_detail = NULL"
+            " WHERE id = ? RETURNING id, attempts, mode, input_kind, config, kind, parent_id",
+            (worker_id, now + lease_seconds, now, now, job_id)).fetchone()
+    return Claim(row["id"], worker_id, row["attempts"], row["mode"], row["input_kind"],
+                 json.loads(row["config"]), row["kind"], row["parent_id"])
+
+
 OWNED_BY_CLAIM = "id = ? AND worker_id = ? AND attempts = ? AND status = 'running'"
 
 
-def heartbeat(conn: sqlite3.Connection, claim: Claim, lease_seconds: float, now: float | None = None) -> bool:
+def heartbeat(conn: Conn, claim: Claim, lease_seconds: float, now: float | None = None) -> bool:
     """Extend the lease; False when the job is no longer ours."""
     now = time.time() if now is None else now
-    with write_tx(conn):
+    with write_tx(conn, durable=False):
         cur = conn.execute(f"UPDATE jobs SET lease_expires_at = ? WHERE {OWNED_BY_CLAIM}",
                            (now + lease_seconds, claim.job_id, claim.worker_id, claim.attempt))
     return cur.rowcount == 1
 
 
-def set_progress(conn: sqlite3.Connection, claim: Claim, stage: str, done: int, total: int,
+def set_progress(conn: Conn, claim: Claim, stage: str, done: int, total: int,
                  now: float | None = None) -> bool:
     """Record progress on the job row and append a progress row."""
     now = time.time() if now is None else now
-    with write_tx(conn):
+    with write_tx(conn, durable=False):
         cur = conn.execute(
             f"UPDATE jobs SET progress_stage = ?, progress_done = ?, progress_total = ?, updated_at = ?"
             f" WHERE {OWNED_BY_CLAIM}", (stage, done, total, now, claim.job_id, claim.worker_id, claim.attempt))
@@ -346,7 +386,7 @@ def set_progress(conn: sqlite3.Connection, claim: Claim, stage: str, done: int, 
     return True
 
 
-def still_owned(conn: sqlite3.Connection, claim: Claim) -> bool:
+def still_owned(conn: Conn, claim: Claim) -> bool:
     """Whether ``claim`` still owns its job (False once cancelled, failed or
     taken over). A read only: cheap enough to ask several times a second."""
     row = conn.execute(f"SELECT 1 FROM jobs WHERE {OWNED_BY_CLAIM}",
@@ -354,7 +394,7 @@ def still_owned(conn: sqlite3.Connection, claim: Claim) -> bool:
     return row is not None
 
 
-def fail_job(conn: sqlite3.Connection, claim: Claim, code: str, message: str, detail: Any = None,
+def fail_job(conn: Conn, claim: Claim, code: str, message: str, detail: Any = None,
              now: float | None = None) -> bool:
     now = time.time() if now is None else now
     with write_tx(conn):
@@ -366,7 +406,7 @@ def fail_job(conn: sqlite3.Connection, claim: Claim, code: str, message: str, de
     return cur.rowcount == 1
 
 
-def release_job(conn: sqlite3.Connection, claim: Claim, now: float | None = None) -> bool:
+def release_job(conn: Conn, claim: Claim, now: float | None = None) -> bool:
     """Give a job back to the queue without counting the attempt (graceful
     shutdown)."""
     now = time.time() if now is None else now
@@ -378,7 +418,7 @@ def release_job(conn: sqlite3.Connection, claim: Claim, now: float | None = None
     return cur.rowcount == 1
 
 
-def reconcile_expired(conn: sqlite3.Connection, now: float | None = None) -> tuple[list[str], list[str]]:
+def reconcile_expired(conn: Conn, now: float | None = None) -> tuple[list[str], list[str]]:
     """Put running jobs whose lease expired back to queued, or fail them with
     ``worker_lost`` once they used ``max_attempts``. Returns (requeued, failed)."""
     now = time.time() if now is None else now
@@ -395,7 +435,7 @@ def reconcile_expired(conn: sqlite3.Connection, now: float | None = None) -> tup
     return requeued, failed
 
 
-def cancel_job(conn: sqlite3.Connection, job_id: str, now: float | None = None) -> bool:
+def cancel_job(conn: Conn, job_id: str, now: float | None = None) -> bool:
     """Cancel a queued or running job (a running worker notices at its next
     heartbeat and discards its work). False if already terminal / unknown."""
     now = time.time() if now is None else now
@@ -407,7 +447,7 @@ def cancel_job(conn: sqlite3.Connection, job_id: str, now: float | None = None) 
     return cur.rowcount == 1
 
 
-def _job(conn: sqlite3.Connection, row: sqlite3.Row) -> Job:
+def _job(conn: Conn, row: Any) -> Job:
     serials = [r[0] for r in conn.execute(
         "SELECT serial FROM job_cameras WHERE job_id = ? ORDER BY camera", (row["id"],))]
     detail = row["error_detail"]

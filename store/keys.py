@@ -12,11 +12,11 @@ from __future__ import annotations
 import hashlib
 import hmac
 import secrets
-import sqlite3
 import time
 from dataclasses import dataclass
+from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 
 SCOPES = ("submit", "read", "fleet", "admin")  # fleet: read every station (fleet console, statistics)
 
@@ -56,7 +56,7 @@ def parse_scopes(text: str | list[str] | tuple[str, ...]) -> frozenset[str]:
     return scopes
 
 
-def create_key(conn: sqlite3.Connection, *, station: str | None, scopes: frozenset[str] | str,
+def create_key(conn: Conn, *, station: str | None, scopes: frozenset[str] | str,
                label: str = "", now: float | None = None, profile: str | None = None) -> tuple[ApiKey, str]:
     """Create a key; returns (key row, the token). The token is not stored and
     cannot be recovered. A key without ``admin`` must belong to a station.
@@ -77,7 +77,7 @@ def create_key(conn: sqlite3.Connection, *, station: str | None, scopes: frozens
     return ApiKey(key_id, station, scopes, label, now, None, profile), token
 
 
-def lookup_token(conn: sqlite3.Connection, token: str) -> ApiKey | None:
+def lookup_token(conn: Conn, token: str) -> ApiKey | None:
     """The live (not revoked) key of ``token``, or None."""
     digest = token_digest(token)
     row = conn.execute("SELECT * FROM api_keys WHERE token_sha256 = ?", (digest,)).fetchone()
@@ -86,12 +86,12 @@ def lookup_token(conn: sqlite3.Connection, token: str) -> ApiKey | None:
     return _key(row)
 
 
-def list_keys(conn: sqlite3.Connection, *, include_revoked: bool = True) -> list[ApiKey]:
+def list_keys(conn: Conn, *, include_revoked: bool = True) -> list[ApiKey]:
     sql = "SELECT * FROM api_keys" + ("" if include_revoked else " WHERE revoked_at IS NULL")
     return [_key(r) for r in conn.execute(sql + " ORDER BY created_at, id")]
 
 
-def revoke_key(conn: sqlite3.Connection, key_id: str, now: float | None = None) -> bool:
+def revoke_key(conn: Conn, key_id: str, now: float | None = None) -> bool:
     """Revoke a key at once (its next request answers 401). False if unknown
     or already revoked."""
     now = time.time() if now is None else now
@@ -100,13 +100,13 @@ def revoke_key(conn: sqlite3.Connection, key_id: str, now: float | None = None) 
     return cur.rowcount == 1
 
 
-def _key(row: sqlite3.Row) -> ApiKey:
+def _key(row: Any) -> ApiKey:
     return ApiKey(id=row["id"], station=row["station"], scopes=frozenset(row["scopes"].split(",")),
                   label=row["label"], created_at=row["created_at"], revoked_at=row["revoked_at"],
                   profile=row["profile"])
 
 
-def get_key(conn: sqlite3.Connection, key_id: str) -> ApiKey | None:
+def get_key(conn: Conn, key_id: str) -> ApiKey | None:
     """The live (not revoked) key with id ``key_id``, or None."""
     row = conn.execute("SELECT * FROM api_keys WHERE id = ?", (key_id,)).fetchone()
     return None if row is None or row["revoked_at"] is not None else _key(row)

@@ -12,12 +12,11 @@ from __future__ import annotations
 
 import json
 import re
-import sqlite3
 import time
 from dataclasses import dataclass
 from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 MAX_DESCRIPTION_CHARS = 2000
@@ -58,7 +57,7 @@ def parse_ref(ref: str) -> tuple[str, int | None]:
     return name, int(version)
 
 
-def put_profile(conn: sqlite3.Connection, name: str, config: dict[str, Any], *, description: str = "",
+def put_profile(conn: Conn, name: str, config: dict[str, Any], *, description: str = "",
                 created_by: str | None = None, now: float | None = None) -> tuple[Profile, bool]:
     """Store ``config`` as the next version of ``name`` (version 1 for a new
     name). Returns (that version, True), or (the newest version, False) when
@@ -78,7 +77,7 @@ def put_profile(conn: sqlite3.Connection, name: str, config: dict[str, Any], *, 
     return Profile(name, version, json.loads(text), description, created_by, now), True
 
 
-def get_profile(conn: sqlite3.Connection, name: str, version: int | None = None) -> Profile | None:
+def get_profile(conn: Conn, name: str, version: int | None = None) -> Profile | None:
     """Version ``version`` of ``name`` (the newest when None), or None."""
     if version is None:
         row = conn.execute("SELECT * FROM profiles WHERE name = ? ORDER BY version DESC LIMIT 1", (name,)).fetchone()
@@ -87,7 +86,7 @@ def get_profile(conn: sqlite3.Connection, name: str, version: int | None = None)
     return None if row is None else _profile(row)
 
 
-def list_profiles(conn: sqlite3.Connection) -> list[Profile]:
+def list_profiles(conn: Conn) -> list[Profile]:
     """The newest version of every profile, by name."""
     rows = conn.execute(
         "SELECT p.* FROM profiles p JOIN (SELECT name, MAX(version) AS version FROM profiles GROUP BY name) n"
@@ -95,7 +94,7 @@ def list_profiles(conn: sqlite3.Connection) -> list[Profile]:
     return [_profile(r) for r in rows]
 
 
-def profile_versions(conn: sqlite3.Connection, name: str) -> list[Profile]:
+def profile_versions(conn: Conn, name: str) -> list[Profile]:
     """Every version of ``name``, oldest first ([] for an unknown name)."""
     rows = conn.execute("SELECT * FROM profiles WHERE name = ? ORDER BY version", (name,)).fetchall()
     return [_profile(r) for r in rows]
@@ -105,6 +104,6 @@ def _canonical(config: dict[str, Any]) -> str:
     return json.dumps(config, sort_keys=True, separators=(",", ":"))
 
 
-def _profile(row: sqlite3.Row) -> Profile:
+def _profile(row: Any) -> Profile:
     return Profile(name=row["name"], version=int(row["version"]), config=json.loads(row["config"]),
                    description=row["description"], created_by=row["created_by"], created_at=row["created_at"])

@@ -4,12 +4,11 @@ being the primary key; :func:`complete_job` replaces it, never duplicates."""
 from __future__ import annotations
 
 import json
-import sqlite3
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 from store.figures import write_figures
 from store.jobs import OWNED_BY_CLAIM, Claim
 
@@ -43,7 +42,7 @@ class StoredResult:
     created_at: float
 
 
-def mark_succeeded(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float) -> bool:
+def mark_succeeded(conn: Conn, claim: Claim, result: ResultSet, now: float) -> bool:
     """Inside the caller's write transaction: mark the job succeeded if
     ``claim`` still owns it and register the result's blobs. False (nothing
     written) if the job is no longer ours."""
@@ -59,7 +58,7 @@ def mark_succeeded(conn: sqlite3.Connection, claim: Claim, result: ResultSet, no
     return True
 
 
-def replace_result_set(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float) -> None:
+def replace_result_set(conn: Conn, claim: Claim, result: ResultSet, now: float) -> None:
     """Inside the caller's write transaction: the job's one result set
     (document, models, report sections), replacing any earlier one."""
     conn.execute("DELETE FROM results WHERE job_id = ?", (claim.job_id,))  # cascades to result_models
@@ -75,7 +74,7 @@ def replace_result_set(conn: sqlite3.Connection, claim: Claim, result: ResultSet
     write_figures(conn, claim.job_id, result.document)
 
 
-def complete_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float | None = None) -> bool:
+def complete_job(conn: Conn, claim: Claim, result: ResultSet, now: float | None = None) -> bool:
     """In ONE transaction: mark the job succeeded (only if ``claim`` still
     owns it) and replace its result set. Returns False, writing nothing, if
     the job is no longer ours (lease lost, cancelled)."""
@@ -87,7 +86,7 @@ def complete_job(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now:
     return True
 
 
-def get_result(conn: sqlite3.Connection, job_id: str) -> StoredResult | None:
+def get_result(conn: Conn, job_id: str) -> StoredResult | None:
     row = conn.execute("SELECT * FROM results WHERE job_id = ?", (job_id,)).fetchone()
     if row is None:
         return None
@@ -98,11 +97,11 @@ def get_result(conn: sqlite3.Connection, job_id: str) -> StoredResult | None:
                         corners_sha256=row["corners_sha256"], models=models, created_at=row["created_at"])
 
 
-def count_results(conn: sqlite3.Connection, job_id: str) -> int:
+def count_results(conn: Conn, job_id: str) -> int:
     return conn.execute("SELECT COUNT(*) FROM results WHERE job_id = ?", (job_id,)).fetchone()[0]
 
 
-def put_report_section(conn: sqlite3.Connection, job_id: str, name: str, html: str,
+def put_report_section(conn: Conn, job_id: str, name: str, html: str,
                        position: int = 100, now: float | None = None) -> None:
     """Add (or replace, by name) an HTML section appended to the job's report."""
     now = time.time() if now is None else now
@@ -110,13 +109,13 @@ def put_report_section(conn: sqlite3.Connection, job_id: str, name: str, html: s
         put_section(conn, job_id, name, html, position, now)
 
 
-def report_sections(conn: sqlite3.Connection, job_id: str) -> list[tuple[str, str]]:
+def report_sections(conn: Conn, job_id: str) -> list[tuple[str, str]]:
     """(name, html) in position order."""
     return [(r[0], r[1]) for r in conn.execute(
         "SELECT name, html FROM report_sections WHERE job_id = ? ORDER BY position, id", (job_id,))]
 
 
-def referenced_blobs(conn: sqlite3.Connection) -> set[str]:
+def referenced_blobs(conn: Conn) -> set[str]:
     """Every digest a row points at (blob files outside this set are orphans)."""
     rows = conn.execute(
         "SELECT sha256 FROM job_inputs UNION SELECT sha256 FROM result_models"
@@ -126,7 +125,7 @@ def referenced_blobs(conn: sqlite3.Connection) -> set[str]:
     return {r[0] for r in rows}
 
 
-def put_section(conn: sqlite3.Connection, job_id: str, name: str, html: str, position: int, now: float) -> None:
+def put_section(conn: Conn, job_id: str, name: str, html: str, position: int, now: float) -> None:
     conn.execute(
         "INSERT INTO report_sections (job_id, name, position, html, created_at) VALUES (?, ?, ?, ?, ?)"
         " ON CONFLICT (job_id, name) DO UPDATE SET html = excluded.html, position = excluded.position,"

@@ -16,7 +16,7 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 
 OPEN = "open"
 ENDED = ("finished", "abandoned", "expired")
@@ -63,7 +63,7 @@ def _row(r: sqlite3.Row) -> SessionRow:
                       r["created_at"], r["updated_at"], r["finished_at"])
 
 
-def create_session(conn: sqlite3.Connection, *, mode: str, config: dict[str, Any], options: dict[str, Any],
+def create_session(conn: Conn, *, mode: str, config: dict[str, Any], options: dict[str, Any],
                    station: str | None, state: dict[str, Any], now: float | None = None) -> str:
     now = time.time() if now is None else now
     sid = uuid.uuid4().hex
@@ -74,19 +74,19 @@ def create_session(conn: sqlite3.Connection, *, mode: str, config: dict[str, Any
     return sid
 
 
-def get_session(conn: sqlite3.Connection, session_id: str) -> SessionRow | None:
+def get_session(conn: Conn, session_id: str) -> SessionRow | None:
     r = conn.execute("SELECT * FROM capture_sessions WHERE id = ?", (session_id,)).fetchone()
     return None if r is None else _row(r)
 
 
-def session_frames(conn: sqlite3.Connection, session_id: str) -> list[FrameRow]:
+def session_frames(conn: Conn, session_id: str) -> list[FrameRow]:
     rows = conn.execute("SELECT * FROM capture_frames WHERE session_id = ? ORDER BY idx, camera",
                         (session_id,)).fetchall()
     return [FrameRow(r["idx"], r["camera"], r["name"], r["sha256"], r["size_bytes"], r["width"], r["height"],
                      json.loads(r["corners"])) for r in rows]
 
 
-def record_frame(conn: sqlite3.Connection, session_id: str, *, state: dict[str, Any], frames: int, views: int,
+def record_frame(conn: Conn, session_id: str, *, state: dict[str, Any], frames: int, views: int,
                  size: tuple[int, int] | None, accepted: list[FrameRow] | None, now: float | None = None) -> bool:
     """Store one received frame's outcome: the new state and counters, the
     first frame's size, and (accepted) its camera images. Only while the
@@ -110,7 +110,7 @@ def record_frame(conn: sqlite3.Connection, session_id: str, *, state: dict[str, 
     return True
 
 
-def mark_finished(conn: sqlite3.Connection, session_id: str, job_id: str, now: float | None = None) -> bool:
+def mark_finished(conn: Conn, session_id: str, job_id: str, now: float | None = None) -> bool:
     """open -> finished with its job; False when the session was not open."""
     now = time.time() if now is None else now
     with write_tx(conn):
@@ -120,7 +120,7 @@ def mark_finished(conn: sqlite3.Connection, session_id: str, job_id: str, now: f
     return cur.rowcount == 1
 
 
-def end_session(conn: sqlite3.Connection, session_id: str, status: str, now: float | None = None) -> bool:
+def end_session(conn: Conn, session_id: str, status: str, now: float | None = None) -> bool:
     """open -> abandoned | expired, deleting its frame rows; False when it was not open."""
     assert status in ("abandoned", "expired")
     now = time.time() if now is None else now
@@ -133,7 +133,7 @@ def end_session(conn: sqlite3.Connection, session_id: str, status: str, now: flo
     return cur.rowcount == 1
 
 
-def expire_idle(conn: sqlite3.Connection, idle_seconds: float, now: float | None = None) -> list[str]:
+def expire_idle(conn: Conn, idle_seconds: float, now: float | None = None) -> list[str]:
     """Expire every open session idle for more than ``idle_seconds``; their ids."""
     now = time.time() if now is None else now
     ids = [r[0] for r in conn.execute("SELECT id FROM capture_sessions WHERE status = 'open' AND updated_at < ?",

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import socket
-import sqlite3
 import time
 from dataclasses import dataclass
 
-from store.db import write_tx
+from store.db import Conn, write_tx
 
 
 @dataclass(frozen=True)
@@ -21,28 +20,28 @@ class WorkerRow:
     stopped_at: float | None
 
 
-def register_worker(conn: sqlite3.Connection, worker_id: str, pid: int, now: float | None = None) -> None:
+def register_worker(conn: Conn, worker_id: str, pid: int, now: float | None = None) -> None:
     now = time.time() if now is None else now
     with write_tx(conn):
         conn.execute("INSERT INTO workers (id, pid, host, started_at, heartbeat_at) VALUES (?, ?, ?, ?, ?)",
                      (worker_id, pid, socket.gethostname(), now, now))
 
 
-def worker_beat(conn: sqlite3.Connection, worker_id: str, current_job: str | None,
+def worker_beat(conn: Conn, worker_id: str, current_job: str | None,
                 now: float | None = None) -> None:
     now = time.time() if now is None else now
-    with write_tx(conn):
+    with write_tx(conn, durable=False):
         conn.execute("UPDATE workers SET heartbeat_at = ?, current_job = ? WHERE id = ?",
                      (now, current_job, worker_id))
 
 
-def worker_stopped(conn: sqlite3.Connection, worker_id: str, now: float | None = None) -> None:
+def worker_stopped(conn: Conn, worker_id: str, now: float | None = None) -> None:
     now = time.time() if now is None else now
     with write_tx(conn):
         conn.execute("UPDATE workers SET stopped_at = ?, current_job = NULL WHERE id = ?", (now, worker_id))
 
 
-def live_workers(conn: sqlite3.Connection, within_seconds: float, now: float | None = None) -> list[WorkerRow]:
+def live_workers(conn: Conn, within_seconds: float, now: float | None = None) -> list[WorkerRow]:
     """Workers not stopped whose last heartbeat is at most ``within_seconds`` old."""
     now = time.time() if now is None else now
     rows = conn.execute("SELECT * FROM workers WHERE stopped_at IS NULL AND heartbeat_at >= ? ORDER BY started_at",
@@ -50,7 +49,7 @@ def live_workers(conn: sqlite3.Connection, within_seconds: float, now: float | N
     return [WorkerRow(**dict(r)) for r in rows]
 
 
-def prune_workers(conn: sqlite3.Connection, older_than_seconds: float, now: float | None = None) -> int:
+def prune_workers(conn: Conn, older_than_seconds: float, now: float | None = None) -> int:
     """Delete rows of workers gone for longer than ``older_than_seconds``."""
     now = time.time() if now is None else now
     with write_tx(conn):

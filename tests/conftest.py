@@ -6,11 +6,85 @@ Real datasets are read from the setting CALSVC_DATASETS (default:
 from __future__ import annotations
 
 import os
+import secrets
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+# the packages whose tests talk to a database: run on every backend (--db)
+DB_TEST_DIRS = ("store", "worker", "service", "hardening", "followups")
+DB_TEST_FILES = ("cli/test_cli_demo.py",)
+PG_ADMIN_URL = os.environ.get("CALSVC_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--db", choices=("sqlite", "postgresql"), default=os.environ.get("CALSVC_TEST_DB", "sqlite"),
+                     help="store backend of the run (scripts/test.sh runs both); with postgresql only the "
+                          "tests marked db run, in a database created for this run and dropped after it")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "db: talks to the store's database (runs on both backends)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    tests_dir = Path(__file__).resolve().parent
+    keep, drop = [], []
+    for item in items:
+        rel = Path(str(item.path)).resolve().relative_to(tests_dir).as_posix()
+        if rel.split("/", 1)[0] in DB_TEST_DIRS or rel in DB_TEST_FILES:
+            item.add_marker(pytest.mark.db)
+        if config.getoption("--db") == "postgresql" and not item.get_closest_marker("db"):
+            drop.append(item)
+        else:
+            keep.append(item)
+    if drop:
+        config.hook.pytest_deselected(items=drop)
+        items[:] = keep
+
+
+def pg_admin_connect():
+    """A psycopg connection to the PostgreSQL server (pytest.fail if unreachable:
+    it is part of this machine and of CI, never skipped silently)."""
+    import psycopg
+
+    try:
+        return psycopg.connect(PG_ADMIN_URL, autocommit=True, connect_timeout=10)
+    except psycopg.OperationalError as e:
+        pytest.fail(f"PostgreSQL is not reachable at {PG_ADMIN_URL} (set CALSVC_TEST_PG): {e}", pytrace=False)
+
+
+def pg_url(dbname: str) -> str:
+    return PG_ADMIN_URL.rsplit("/", 1)[0] + "/" + dbname
+
+
+@pytest.fixture(scope="session")
+def pg_database() -> str:
+    """A PostgreSQL database created for this test run (dropped at its end); its URL."""
+    name = f"calsvc_test_{os.getpid()}_{secrets.token_hex(3)}"
+    with pg_admin_connect() as c:
+        c.execute(f"CREATE DATABASE {name}")
+    yield pg_url(name)
+    from store.db import close_pools
+
+    close_pools()
+    with pg_admin_connect() as c:
+        c.execute(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def store_backend(request: pytest.FixtureRequest) -> str:
+    """The run's backend. On postgresql, CALSVC_DATABASE_URL points every data
+    dir (tests' processes and the servers they start) to its own schema of the
+    run's database, so tests never see each other's rows."""
+    backend = request.config.getoption("--db")
+    if backend == "postgresql":
+        url = request.getfixturevalue("pg_database")
+        os.environ["CALSVC_DATABASE_URL"] = url + "?schema={data_dir}"
+    else:
+        os.environ.pop("CALSVC_DATABASE_URL", None)
+    return backend
 
 
 def datasets_root() -> Path:

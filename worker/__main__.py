@@ -7,8 +7,25 @@ import logging
 import os
 from pathlib import Path
 
-from worker.loop import Worker
 from worker.options import WorkerOptions
+
+
+def run_worker(opts: WorkerOptions, *, concurrency: int = 1, max_jobs: int | None = None) -> int:
+    """The worker for the data dir's database: local claim loop on SQLite,
+    a procrastinate worker on PostgreSQL (``max_jobs`` is for the local loop)."""
+    from store import database_url
+    from store.db import dialect_of
+
+    if dialect_of(database_url(opts.data_dir)) == "postgresql":
+        from worker.queue_worker import QueueWorker
+
+        return QueueWorker(opts, concurrency=concurrency).run()
+    from worker.loop import Worker
+
+    w = Worker(opts)
+    w.install_signal_handlers()
+    w.run(max_jobs=max_jobs)
+    return w.exit_code
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-run-seconds", type=float, default=float(os.environ.get("CALSVC_MAX_RUN_SECONDS", 900)))
     p.add_argument("--stop-grace-seconds", type=float,
                    default=float(os.environ.get("CALSVC_STOP_GRACE_SECONDS", 2)))
+    p.add_argument("--concurrency", type=int, default=1)
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker[%(process)d] %(levelname)s %(message)s")
     opts = WorkerOptions(data_dir=a.data_dir, lease_seconds=a.lease_seconds, poll_seconds=a.poll_seconds,
@@ -31,10 +49,7 @@ def main(argv: list[str] | None = None) -> int:
                          parent_pid=a.parent_pid, detect_threads=a.detect_threads,
                          max_decoded_pixels=a.max_decoded_pixels, max_run_seconds=a.max_run_seconds,
                          stop_grace_seconds=a.stop_grace_seconds)
-    w = Worker(opts)
-    w.install_signal_handlers()
-    w.run(max_jobs=a.max_jobs)
-    return w.exit_code
+    return run_worker(opts, concurrency=a.concurrency, max_jobs=a.max_jobs)
 
 
 if __name__ == "__main__":

@@ -15,8 +15,8 @@ log = logging.getLogger(__name__)
 class LeaseKeeper:
     """Context manager; ``lost`` is set when the job stopped being ours."""
 
-    def __init__(self, db_file: str, worker_id: str, claim: Claim, lease_seconds: float) -> None:
-        self.db_file, self.worker_id, self.claim, self.lease_seconds = db_file, worker_id, claim, lease_seconds
+    def __init__(self, db_url: str, worker_id: str, claim: Claim, lease_seconds: float) -> None:
+        self.db_url, self.worker_id, self.claim, self.lease_seconds = db_url, worker_id, claim, lease_seconds
         self.lost = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"lease-{claim.job_id[:8]}", daemon=True)
@@ -30,7 +30,7 @@ class LeaseKeeper:
         self._thread.join(timeout=self.lease_seconds)
 
     def _run(self) -> None:
-        conn = connect(self.db_file)  # own connection: sqlite3 connections are not for sharing across threads
+        conn = connect(self.db_url)  # own connection: connections are not for sharing across threads
         try:
             while not self._stop.wait(self.lease_seconds / 3):
                 try:

@@ -11,15 +11,14 @@ import logging
 import os
 import signal
 import socket
-import sqlite3
 import threading
 import time
 import uuid
 from types import FrameType
 
 from calib.io.images import set_max_pixels
-from store import db_path, open_data_dir
-from store.db import rollback_if_open
+from store import database_url, open_data_dir
+from store.db import DbError, OperationalError, rollback_if_open
 from store.jobs import Claim, claim_job, reconcile_expired, release_job
 from store.workers import register_worker, worker_beat, worker_stopped
 from worker.jobs import run_claimed_job
@@ -45,7 +44,7 @@ class Worker:
         self._in_job = False
         self.exit_code = 0
         self.conn, self.blobs = open_data_dir(options.data_dir)
-        self.db_file = str(db_path(options.data_dir))
+        self.db_url = database_url(options.data_dir)
 
     def install_signal_handlers(self) -> None:
         signal.signal(signal.SIGTERM, self._on_signal)
@@ -80,7 +79,7 @@ class Worker:
                         worker_beat(self.conn, self.id, None)
                         last_beat = now
                     claim = claim_job(self.conn, self.id, self.options.lease_seconds)
-                except sqlite3.OperationalError:  # e.g. locked past busy_timeout: try again later
+                except OperationalError:  # e.g. locked past busy_timeout: try again later
                     log.exception("worker %s: database error; retrying", self.id)
                     self.stopping.wait(self.options.poll_seconds)
                     continue
@@ -91,7 +90,7 @@ class Worker:
                 try:
                     self._run_one(claim)
                     backoff = 0.0
-                except (sqlite3.Error, OSError):
+                except (DbError + (OSError,)):
                     # e.g. disk full / read-only: the outcome could not be recorded.
                     # Stay up and wait (a restart would only loop); the lease
                     # expires and the job is re-queued once writes work again.
@@ -117,7 +116,7 @@ class Worker:
             try:
                 register_worker(self.conn, self.id, os.getpid())
                 return
-            except sqlite3.Error:
+            except DbError:
                 log.exception("worker %s: cannot register; retrying in %.0f s", self.id, wait)
                 rollback_if_open(self.conn)
                 self.stopping.wait(wait)
@@ -133,8 +132,8 @@ class Worker:
         log.info("worker %s: job %s attempt %d", self.id, claim.job_id, claim.attempt)
         worker_beat(self.conn, self.id, claim.job_id)
         try:
-            with LeaseKeeper(self.db_file, self.id, claim, self.options.lease_seconds), \
-                    Watchdog(self.db_file, claim, self._max_run_seconds(claim), self.options.stop_grace_seconds):
+            with LeaseKeeper(self.db_url, self.id, claim, self.options.lease_seconds), \
+                    Watchdog(self.db_url, claim, self._max_run_seconds(claim), self.options.stop_grace_seconds):
                 self._in_job = True
                 try:
                     outcome = run_claimed_job(self.conn, self.blobs, claim,

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import sqlite3
 import time
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from service.routes.fleet import drift_cache
 from store import connect
 from store.batches import list_batches
 from store.console_sessions import end_session, start_session
+from store.db import Conn
 from store.figures import job_figures
 from store.jobs import STATUSES, get_job, list_jobs
 from store.keys import lookup_token
@@ -43,7 +43,7 @@ class Refused(Exception):
     """Not signed in: the sign-in page, 401."""
 
 
-def _conn(request: Request) -> sqlite3.Connection:
+def _conn(request: Request) -> Conn:
     return connect(request.app.state.settings.db_file)
 
 
@@ -56,7 +56,7 @@ def _render(name: str, principal: Principal | None, status: int = 200, **ctx: An
     return HTMLResponse(html, status_code=status, headers={"Cache-Control": "no-store"})
 
 
-def _signed_in(request: Request, conn: sqlite3.Connection) -> Principal:
+def _signed_in(request: Request, conn: Conn) -> Principal:
     p = console_principal(request, conn)
     if p is None:
         raise Refused()
@@ -147,7 +147,7 @@ def signout(request: Request) -> Response:
 
 # ---- calibrations --------------------------------------------------------
 
-def _list_page(request: Request, conn: sqlite3.Connection, p: Principal) -> Response:
+def _list_page(request: Request, conn: Conn, p: Principal) -> Response:
     q = request.query_params
     f = {k: (q.get(k) or None) for k in ("station", "serial", "status", "verdict", "since", "until", "cursor")}
     if f["status"] is not None and f["status"] not in STATUSES:
@@ -181,7 +181,7 @@ def _list_page(request: Request, conn: sqlite3.Connection, p: Principal) -> Resp
 
 @router.get("/console/calibrations/{job_id}", response_class=HTMLResponse)
 def job_page(job_id: str, request: Request) -> Response:
-    def render(conn: sqlite3.Connection, p: Principal) -> Response:
+    def render(conn: Conn, p: Principal) -> Response:
         job = get_job(conn, job_id)
         if job is None or not p.can_see(job):
             raise ApiError(404, "not_found", f"calibration {job_id!r} not found")
@@ -205,7 +205,7 @@ def job_page(job_id: str, request: Request) -> Response:
 
 @router.get("/console/cameras/{serial}", response_class=HTMLResponse)
 def camera_page(serial: str, request: Request) -> Response:
-    def render(conn: sqlite3.Connection, p: Principal) -> Response:
+    def render(conn: Conn, p: Principal) -> Response:
         versions = versions_of(conn, serial, p)
         rows = []
         for v in versions:
@@ -254,7 +254,7 @@ def camera_page(serial: str, request: Request) -> Response:
 def camera_drift_png(serial: str, request: Request) -> Response:
     q = request.query_params
 
-    def render(conn: sqlite3.Connection, p: Principal) -> Response:
+    def render(conn: Conn, p: Principal) -> Response:
         try:
             camera = int(q.get("camera", "0"))
         except ValueError:
@@ -277,7 +277,7 @@ def _colour(rate: float) -> str:
 def fleet_page(request: Request) -> Response:
     q = request.query_params
 
-    def render(conn: sqlite3.Connection, p: Principal) -> Response:
+    def render(conn: Conn, p: Principal) -> Response:
         f = {k: (q.get(k) or None) for k in ("station", "since", "until")}
         until = _date_param("until", f["until"], True)
         since = _date_param("since", f["since"])
@@ -341,7 +341,7 @@ def _pct(progress: dict[str, Any]) -> str:
     return f"{100 * progress['finished'] / progress['total']:.0f}" if progress["total"] else "0"
 
 
-def _batches_page(request: Request, conn: sqlite3.Connection, p: Principal, error: str | None = None,
+def _batches_page(request: Request, conn: Conn, p: Principal, error: str | None = None,
                   status: int = 200) -> Response:
     items = list_batches(conn, p.station_filter, 50)
     counts = counts_for(conn, items)
@@ -363,7 +363,7 @@ async def start_batch(request: Request) -> Response:
     form = await request.form()
     settings = request.app.state.settings
 
-    def render(conn: sqlite3.Connection, p: Principal) -> Response:
+    def render(conn: Conn, p: Principal) -> Response:
         if not p.has("submit"):
             raise ApiError(403, "missing_scope", "this API key lacks the 'submit' scope")
         try:
@@ -385,7 +385,7 @@ async def start_batch(request: Request) -> Response:
 
 @router.get("/console/batches/{batch_id}", response_class=HTMLResponse)
 def batch_page(batch_id: str, request: Request) -> Response:
-    def render(conn: sqlite3.Connection, p: Principal) -> Response:
+    def render(conn: Conn, p: Principal) -> Response:
         view = batch_view(conn, visible_batch_of(conn, batch_id, p))
         done = view["progress"]["done"]
         return _render("batch.html", p, title=f"Batch {batch_id[:12]}", b=view, time=view["created_at"],

@@ -8,7 +8,6 @@ from __future__ import annotations
 import base64
 import hashlib
 import hmac
-import sqlite3
 
 from fastapi import Request
 from fastapi.responses import Response
@@ -16,6 +15,7 @@ from fastapi.responses import Response
 from service.auth import ANONYMOUS_ADMIN, Principal
 from service.report_links import report_secret
 from store.console_sessions import session_key
+from store.db import Conn
 from store.keys import get_key
 
 COOKIE = "calsvc_session"
@@ -41,7 +41,7 @@ def session_id(request: Request) -> str | None:
     return sid
 
 
-def console_principal(request: Request, conn: sqlite3.Connection) -> Principal | None:
+def console_principal(request: Request, conn: Conn) -> Principal | None:
     """Who is signed in (None: nobody, an ended / expired session, a revoked key)."""
     if request.app.state.settings.auth == "off":
         return ANONYMOUS_ADMIN

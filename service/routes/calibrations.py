@@ -72,7 +72,7 @@ async def create_calibration(
         check_station_claim(principal, upload.fields.get("config"))
 
         def _submit():  # blocking: decoding, fsync, SQL
-            conn = connect(settings.db_file)
+            conn = connect(settings.db_url)
             try:
                 return submit(conn, blobs, upload, max_attempts=settings.max_attempts,
                               idempotency_key=idempotency_key, idempotency_scope=principal.idempotency_scope,
@@ -87,7 +87,7 @@ async def create_calibration(
     finally:
         upload.cleanup()
     status = 202 if done.created else 200
-    conn = connect(settings.db_file)
+    conn = connect(settings.db_url)
     try:
         job = get_job(conn, done.job_id)
     finally:
@@ -198,7 +198,7 @@ async def calibration_events(job_id: str, request: Request, settings: SettingsDe
     connection (:func:`event_id`; the end event's is its snapshot's + 1):
     with ``Last-Event-ID`` (browsers send it when they reconnect) only
     later events are sent, and a job already past the end answers 204."""
-    conn = connect(settings.db_file)
+    conn = connect(settings.db_url)
     try:
         first = await run_in_threadpool(get_job, conn, job_id)
     except BaseException:

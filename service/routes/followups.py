@@ -125,7 +125,7 @@ async def _receive(request: Request, settings: Any, file_fields: set[str]) -> Up
 async def _submit_multipart(request: Request, settings: Any, blobs: Any, principal: Any, job_id: str,
                             file_fields: set[str], fn: Any) -> JSONResponse:
     def visible() -> None:  # before receiving any file: no uploads for an id the caller cannot see
-        conn = connect(settings.db_file)
+        conn = connect(settings.db_url)
         try:
             visible_job(conn, job_id, principal)
         finally:
@@ -137,7 +137,7 @@ async def _submit_multipart(request: Request, settings: Any, blobs: Any, princip
         upload = Upload({}, [], settings.upload_tmp_dir / f"empty-{uuid.uuid4().hex}")
 
     def work() -> str:
-        conn = connect(settings.db_file)
+        conn = connect(settings.db_url)
         try:
             parent = visible_job(conn, job_id, principal)
             return fn(conn, blobs, parent, upload, max_attempts=settings.max_attempts)

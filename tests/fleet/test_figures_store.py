@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from store import open_data_dir
-from store.db import connect, db_path, write_tx
+from store.db import Conn, connect_data_dir, write_tx
 from store.figures import backfill_figures, camera_figures, serial_history
 from store.jobs import NewInput, NewJob, claim_job, create_job
 from store.migrate import MIGRATIONS_DIR, list_migrations, migrate
@@ -27,7 +27,7 @@ def _doc(fx: float, passed: bool, stereo: bool = False) -> dict:
     return doc
 
 
-def _submit(conn: sqlite3.Connection, blobs, serials: list[str], station: str, now: float) -> str:
+def _submit(conn: Conn, blobs, serials: list[str], station: str, now: float) -> str:
     data = f"img {now}".encode()
     inp = [NewInput(c, 0, "image", f"c{c}.png", blobs.put_bytes(data), len(data), 640, 480) for c in range(len(serials))]
     jid, _ = create_job(conn, NewJob(mode="stereo" if len(serials) == 2 else "mono", input_kind="images",
@@ -71,7 +71,7 @@ def test_migration_backfills_older_jobs(tmp_path: Path) -> None:
     for m in list_migrations():
         if m.version < fleet.version:
             (older / m.path.name).write_text(m.path.read_text())
-    conn = connect(db_path(tmp_path / "d"))
+    conn = connect_data_dir(tmp_path / "d")
     migrate(conn, older)
     now = 2000.0
     ids = []

@@ -4,11 +4,12 @@ off here (API keys are tested in tests/service)."""
 from __future__ import annotations
 
 import importlib.util
-import sqlite3
 import sys
 from pathlib import Path
 
 import pytest
+
+from store.db import Conn, connect_data_dir
 
 _SERVICE_CONFTEST = Path(__file__).resolve().parents[1] / "service" / "conftest.py"
 _spec = importlib.util.spec_from_file_location("_calsvc_service_helpers", _SERVICE_CONFTEST)
@@ -33,9 +34,8 @@ def dserver(tmp_path_factory: pytest.TempPathFactory):
     assert rc == 0, srv.log.read_text()[-3000:]
 
 
-def db(server: Server) -> sqlite3.Connection:
-    conn = sqlite3.connect(server.data_dir / "calsvc.sqlite3")
-    conn.row_factory = sqlite3.Row
+def db(server: Server) -> Conn:
+    conn = connect_data_dir(server.data_dir)
     return conn
 
 

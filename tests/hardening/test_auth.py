@@ -13,14 +13,13 @@
 from __future__ import annotations
 
 import re
-import sqlite3
 import uuid
 
 import httpx
 import pytest
 
 from service.report_links import sign_report_token, verify_report_token
-from store.db import db_path
+from store.db import connect_data_dir, db_path, dialect
 from tests.hardening.conftest import (
     BOARD,
     Server,
@@ -183,14 +182,17 @@ def test_keys_cli_contract_and_storage(tmp_path) -> None:
     assert re.fullmatch(r"[A-Za-z0-9_-]{43}", token)  # token_urlsafe(32): 256 bits, alone on the line
     listing = calsvc("keys", "list", "--data-dir", str(data), cwd=tmp_path).stdout
     assert token not in listing and "S" in listing
-    conn = sqlite3.connect(db_path(data))
+    import hashlib
+    conn = connect_data_dir(data)
     try:
-        conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        if dialect(conn) == "sqlite":
+            conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+            raw = db_path(data).read_bytes()
+        else:  # every stored value of the key table, as text
+            raw = repr([tuple(r) for r in conn.execute("SELECT * FROM api_keys").fetchall()]).encode()
     finally:
         conn.close()
-    raw = db_path(data).read_bytes()
     assert token.encode() not in raw  # only the digest is stored
-    import hashlib
     assert hashlib.sha256(token.encode()).hexdigest().encode() in raw
     bad = calsvc("keys", "create", "--data-dir", str(data), "--station", "S", "--scope", "root",
                  check=False, cwd=tmp_path)

@@ -6,7 +6,6 @@ non-empty targets are refused."""
 from __future__ import annotations
 
 import json
-import sqlite3
 from pathlib import Path
 
 import cv2
@@ -14,7 +13,7 @@ import httpx
 import numpy as np
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir, dialect
 from tests.hardening.conftest import (
     BOARD,
     assert_error_shape,
@@ -40,6 +39,20 @@ def _snapshot(c: httpx.Client, jid: str) -> dict:
         out["report"] = c.get(f"/reports/{jid}").text
         assert out["models"] and out["corners"] and "<html" in out["report"].lower()
     return out
+
+
+@pytest.fixture(autouse=True)
+def _embedded_store(monkeypatch: pytest.MonkeyPatch) -> None:
+    """calsvc backup/restore are the embedded (SQLite) store's tools: on a
+    PostgreSQL run these tests still use SQLite data dirs."""
+    monkeypatch.delenv("CALSVC_DATABASE_URL", raising=False)
+
+
+def test_backup_refuses_postgresql(tmp_path: Path, pg_database: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CALSVC_DATABASE_URL", pg_database + "?schema=backup_refused")
+    r = calsvc("backup", str(tmp_path / "b"), "--data-dir", str(tmp_path / "d"), cwd=tmp_path, check=False)
+    assert r.returncode != 0 and "pg_dump" in r.stderr, (r.returncode, r.stderr)
+    assert not (tmp_path / "b").exists() or not any((tmp_path / "b").iterdir())
 
 
 @pytest.mark.slow
@@ -81,8 +94,8 @@ def test_backup_restore_round_trip(tmp_path: Path, datasets) -> None:
     fresh = tmp_path / "restored"
     out = json.loads(calsvc("restore", str(dest), "--data-dir", str(fresh), cwd=tmp_path).stdout)
     assert out["jobs"] == 5 and out["results"] == 3
-    conn = sqlite3.connect(db_path(fresh))
-    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    conn = connect_data_dir(fresh)
+    assert dialect(conn) == "postgresql" or conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     conn.close()
     srv2 = start_server(fresh, workers=1, keys=keys)  # the same keys: they live in the database
     try:

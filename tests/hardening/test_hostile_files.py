@@ -5,7 +5,6 @@ names that try to be paths."""
 from __future__ import annotations
 
 import io
-import sqlite3
 import struct
 import zlib
 
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.hardening.conftest import (
     MAX_FILE,
     MAX_FILES,
@@ -148,7 +147,7 @@ def test_file_names_are_never_paths(keyed_server: Server, datasets) -> None:
         assert r.status_code == 202, r.text
         jid = r.json()["id"]
         c.post(f"/api/v1/calibrations/{jid}/cancel")
-    conn = sqlite3.connect(db_path(keyed_server.data_dir))
+    conn = connect_data_dir(keyed_server.data_dir)
     try:
         stored = [row[0] for row in conn.execute("SELECT name FROM job_inputs WHERE job_id = ? ORDER BY idx", (jid,))]
     finally:

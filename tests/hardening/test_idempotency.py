@@ -3,16 +3,15 @@ the same job (200 on the repeat), a different body with the same key is
 409, keys are scoped per station, and concurrent duplicates create ONE job."""
 from __future__ import annotations
 
-import sqlite3
 import threading
 import uuid
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.hardening.conftest import BOARD, Server, assert_error_shape, image_files, left_images, submit
 
 
 def _count_jobs_with_key(server: Server, key: str) -> int:
-    conn = sqlite3.connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:
         return conn.execute("SELECT COUNT(*) FROM jobs WHERE idempotency_key = ?", (key,)).fetchone()[0]
     finally:

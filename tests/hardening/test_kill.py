@@ -1,5 +1,6 @@
-"""Crash test with real processes (issue 8): 50 small jobs (4 real images
-each) through the HTTP API into 3 `calsvc worker` processes while the test
+"""Crash test with real processes (issue 8), on the run's store backend
+(--db): 50 small jobs (4 real images each) submitted round-robin to 2 API
+servers on one data dir / database into 3 `calsvc worker` processes while the test
 SIGKILLs a worker holding a job every 2.5-5 s (seeded; at most 8 kills to
 bound the run) and restarts it, as the supervisor would, and SIGKILLs the API
 server once in the middle of an upload.
@@ -20,17 +21,17 @@ import os
 import random
 import signal
 import socket
-import sqlite3
 import subprocess
 import threading
 import time
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlparse
 
 import httpx
 import pytest
 
-from store.db import db_path
+from store.db import Conn, connect_data_dir, dialect
 from tests.hardening.conftest import (
     BASE_ENV,
     BOARD,
@@ -68,7 +69,7 @@ class Workers:
 
     def holders(self) -> set[int]:
         """pids of workers holding a running job now."""
-        conn = sqlite3.connect(db_path(self.data_dir), timeout=10)
+        conn = connect_data_dir(self.data_dir)
         try:
             rows = conn.execute("SELECT worker_id FROM jobs WHERE status = 'running'").fetchall()
         finally:
@@ -158,9 +159,8 @@ def _post(url: str, token: str, files: list, key: str, seed: int, attempts: int 
     raise AssertionError(f"submission {key} failed {attempts} times")
 
 
-def _db(data: Path) -> sqlite3.Connection:
-    conn = sqlite3.connect(db_path(data), timeout=10)
-    conn.row_factory = sqlite3.Row
+def _db(data: Path) -> Conn:
+    conn = connect_data_dir(data)
     return conn
 
 
@@ -182,10 +182,10 @@ def _wait_all_terminal(data: Path, ids: list[str], timeout: float, on_tick=None)
     raise AssertionError(f"{left} job(s) not terminal after {timeout} s")
 
 
-def _check_store(data: Path, expected_ids: set[str]) -> list[sqlite3.Row]:
+def _check_store(data: Path, expected_ids: set[str]) -> list[Any]:
     conn = _db(data)
     try:
-        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert dialect(conn) == "postgresql" or conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         jobs = conn.execute("SELECT * FROM jobs").fetchall()
         assert {j["id"] for j in jobs} == expected_ids  # none lost, no extra (partial) job
         for j in jobs:
@@ -215,7 +215,7 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
     data = tmp_path / "data"
     token = create_key(data, "submit,read", "kill-station")
     srv_env = {"CALSVC_MAX_ATTEMPTS": "25"}  # random kills may hit a job several times
-    srv = start_server(data, workers=0, env_extra=srv_env)
+    servers = [start_server(data, workers=0, env_extra=srv_env) for _ in range(2)]
     workers = Workers(data, N_WORKERS, tmp_path)
     rng = random.Random(SEED)
     ids: dict[str, str] = {}
@@ -234,15 +234,16 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
     t0 = time.monotonic()
     try:
         for k in range(N_JOBS):
+            srv = servers[k % 2]
             if k == N_JOBS // 2:
-                # the API server dies mid-upload; nothing of that upload may become a job
+                # an API server dies mid-upload; nothing of that upload may become a job
                 headers, body = _multipart(_job_files(datasets, k), k)
                 _cut_upload(srv.url, token, f"job-{k}", headers, body, data / "tmp" / "uploads", srv.proc)
                 conn = _db(data)
                 n_before = conn.execute("SELECT COUNT(*) FROM jobs").fetchone()[0]
                 conn.close()
                 assert n_before == k
-                srv = start_server(data, workers=0, env_extra=srv_env)
+                srv = servers[k % 2] = start_server(data, workers=0, env_extra=srv_env)
             ids[f"job-{k}"] = _post(srv.url, token, _job_files(datasets, k), f"job-{k}", k)
 
         def killer_ok() -> None:
@@ -250,6 +251,10 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
                 raise errors[0]
 
         _wait_all_terminal(data, list(ids.values()), 300, killer_ok)
+    except BaseException:
+        for s in servers:
+            s.proc.kill()
+        raise
     finally:
         stop.set()
         kt.join(10)
@@ -260,9 +265,11 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
     jobs = _check_store(data, set(ids.values()))
     assert [j["status"] for j in jobs].count("succeeded") == N_JOBS, [(j["id"], j["error_code"]) for j in jobs]
     assert sum(j["attempts"] for j in jobs) > N_JOBS  # some jobs really were interrupted and redone
-    # the same request retried with the same key after the crash is the same job, not a second one
-    again = _post(srv.url, token, _job_files(datasets, 3), "job-3", 3)
-    assert again == ids["job-3"]
+    # the same request retried with the same key after the crash is the same job, not a
+    # second one, whichever API server it reaches
+    for s in servers:
+        assert _post(s.url, token, _job_files(datasets, 3), "job-3", 3) == ids["job-3"]
+    srv = servers[0]
     # results are right: fx of every job within 3 % of the median, reprojection RMS < 1 px
     with httpx.Client(base_url=srv.url, headers={"Authorization": f"Bearer {token}"}, timeout=60) as c:
         cams = [c.get(f"/api/v1/calibrations/{jid}").json()["result"]["cameras"][0] for jid in ids.values()]
@@ -271,8 +278,8 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
     assert all(abs(f / med - 1) < 0.03 for f in fx), (fx[0], med, fx[-1])
     assert all(cam["rms_px"] < 1.0 for cam in cams)
     print(f"\nkill test: {N_JOBS} jobs in {elapsed:.0f} s, {workers.kills} worker SIGKILLs "
-          f"(all mid-job), {sum(j['attempts'] for j in jobs)} claims, 1 server SIGKILL")
-    assert stop_server(srv) == 0
+          f"(all mid-job), {sum(j['attempts'] for j in jobs)} claims, 1 server SIGKILL, 2 API servers")
+    assert [stop_server(s) for s in servers] == [0, 0]
 
 
 @pytest.mark.slow

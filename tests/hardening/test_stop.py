@@ -6,12 +6,11 @@ its worker process is replaced, and the next job runs."""
 from __future__ import annotations
 
 import os
-import sqlite3
 import time
 
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.hardening.conftest import (
     BOARD,
     Server,
@@ -60,7 +59,7 @@ def _tree_cpu_seconds(root: int) -> float:
 
 
 def _live_worker_pids(server: Server) -> list[int]:
-    conn = sqlite3.connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:
         pids = [r[0] for r in conn.execute("SELECT pid FROM workers WHERE stopped_at IS NULL")]
     finally:

@@ -7,13 +7,12 @@ nothing; /healthz counts only worker processes that are alive."""
 from __future__ import annotations
 
 import os
-import sqlite3
 import time
 
 import httpx
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.hardening.conftest import (
     BOARD,
     Server,
@@ -39,7 +38,7 @@ def done_job(keyed_server: Server, datasets) -> dict:
 
 
 def _blob(server: Server, job_id: str, column: str) -> os.PathLike:
-    conn = sqlite3.connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:
         if column == "model":
             (sha,) = conn.execute("SELECT sha256 FROM result_models WHERE job_id = ? AND camera = 0",
@@ -112,7 +111,7 @@ def test_low_storage_is_507_and_stores_nothing(tmp_path, datasets) -> None:
         assert not any((data / "tmp" / "uploads").glob("*/*"))
         # a worker process that is gone is not counted, whatever its row says
         assert health["workers"] == 1
-        conn = sqlite3.connect(db_path(data))
+        conn = connect_data_dir(data)
         conn.execute("INSERT INTO workers (id, pid, host, started_at, heartbeat_at) VALUES (?, ?, ?, ?, ?)",
                      ("ghost", 2**22 + 12345, os.uname().nodename, time.time(), time.time()))
         conn.commit()

@@ -3,7 +3,6 @@ nothing already stored is touched."""
 from __future__ import annotations
 
 import hashlib
-import sqlite3
 import struct
 import zlib
 from pathlib import Path
@@ -11,7 +10,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.service.conftest import (
     BOARD,
     MAX_FILE,
@@ -27,7 +26,7 @@ from tests.service.conftest import (
 
 
 def _counts(server: Server) -> dict[str, int]:
-    conn = sqlite3.connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:
         return {t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]
                 for t in ("jobs", "job_inputs", "results", "result_models", "blobs")}

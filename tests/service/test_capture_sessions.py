@@ -5,13 +5,12 @@ calibration job whose inputs are exactly the accepted frames."""
 from __future__ import annotations
 
 import hashlib
-import sqlite3
 from pathlib import Path
 
 import httpx
 import pytest
 
-from store import db_path
+from store.db import connect_data_dir
 from tests.service.conftest import BOARD, Server, assert_error_shape, left_images, wait_done
 
 # OPENCV4 on this camera: MPE over the whole imager falls below 5 px after
@@ -84,7 +83,7 @@ def test_finish_gives_a_job_of_exactly_the_accepted_frames(finished: dict, serve
     job = finished["job"]
     assert job["status"] == "succeeded", job.get("error")
     accepted = [p for p, a in zip(finished["sent"], finished["answers"], strict=True) if a["accepted"]]
-    db = sqlite3.connect(db_path(server.data_dir))
+    db = connect_data_dir(server.data_dir)
     rows = db.execute("SELECT name, sha256 FROM job_inputs WHERE job_id = ? ORDER BY idx",
                       (job["id"],)).fetchall()
     db.close()
@@ -208,7 +207,7 @@ def test_frame_limit_and_expiry(tight_server: Server, datasets: Path) -> None:
         assert_error_shape(frame(c, sid2, left[1]), 409, "session_expired")
         s = c.get(f"/api/v1/sessions/{sid2}").json()
         assert s["status"] == "expired" and s["expires_at"] is None
-    db = sqlite3.connect(db_path(tight_server.data_dir))
+    db = connect_data_dir(tight_server.data_dir)
     n = db.execute("SELECT count(*) FROM capture_frames WHERE session_id = ?", (sid2,)).fetchone()[0]
     db.close()
     assert n == 0  # an expired session keeps no frames

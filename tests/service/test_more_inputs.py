@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from store.db import connect, db_path
+from store.db import connect_data_dir
 from store.results import put_report_section
 from tests.service.conftest import BOARD, Server, assert_error_shape, image_files, left_images, submit, wait_done
 
@@ -67,7 +67,7 @@ def test_cancel(server: Server, datasets: Path) -> None:
         assert_error_shape(c.post(f"/api/v1/calibrations/{jid}/cancel"), 409, "already_finished")
         job = wait_done(c, jid)
     assert job["status"] == "cancelled"
-    conn = connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:  # a worker that was already running it wrote no results
         assert conn.execute("SELECT COUNT(*) FROM results WHERE job_id = ?", (jid,)).fetchone()[0] == 0
     finally:
@@ -75,7 +75,7 @@ def test_cancel(server: Server, datasets: Path) -> None:
 
 
 def test_report_sections_appended(server: Server, done_job: dict) -> None:
-    conn = connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:
         put_report_section(conn, done_job["id"], "z-second", "<section id='s2'>second</section>", position=2)
         put_report_section(conn, done_job["id"], "a-first", "<section id='s1'>first</section>", position=1)

@@ -8,13 +8,13 @@ shape, with nothing stored."""
 from __future__ import annotations
 
 import json
-import sqlite3
 import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
 
+from store.db import connect_data_dir
 from tests.service.conftest import (
     BOARD,
     CALSVC,
@@ -49,7 +49,7 @@ def _create(server: Server, tmp_path: Path, config: dict, fmt: str = "yaml") -> 
 
 
 def _jobs(server: Server) -> int:
-    conn = sqlite3.connect(server.data_dir / "calsvc.sqlite3")
+    conn = connect_data_dir(server.data_dir)
     try:
         return conn.execute("SELECT COUNT(*) FROM jobs").fetchone()[0]
     finally:

@@ -2,13 +2,12 @@
 on the same data dir finishes it, exactly once."""
 from __future__ import annotations
 
-import sqlite3
 import time
 from pathlib import Path
 
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.service.conftest import image_files, left_images, start_server, stop_server, submit, wait_done
 
 
@@ -32,7 +31,7 @@ def test_sigterm_then_restart_finishes_job(tmp_path: Path, datasets: Path) -> No
         assert stop_server(srv) == 0
         stop_s = time.monotonic() - t0
     assert stop_s < 15
-    conn = sqlite3.connect(db_path(data))
+    conn = connect_data_dir(data)
     status, attempts = conn.execute("SELECT status, attempts FROM jobs WHERE id = ?", (jid,)).fetchone()
     conn.close()
     assert (status, attempts) == ("queued", 0)  # given back, the interrupted attempt not counted
@@ -44,6 +43,6 @@ def test_sigterm_then_restart_finishes_job(tmp_path: Path, datasets: Path) -> No
     finally:
         stop_server(srv)
     assert job["status"] == "succeeded" and job["attempts"] == 1
-    conn = sqlite3.connect(db_path(data))
+    conn = connect_data_dir(data)
     assert conn.execute("SELECT COUNT(*) FROM results WHERE job_id = ?", (jid,)).fetchone()[0] == 1
     conn.close()

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import io
-import sqlite3
 import zipfile
 from pathlib import Path
 
 import mrcal
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.service.conftest import BOARD, Server, assert_error_shape, image_files, submit, wait_done
 
 
@@ -25,7 +24,7 @@ def test_cam1_reordered_by_name(server: Server, datasets: Path) -> None:
         r = submit(c, image_files(left, "cam0") + image_files(right[::-1], "cam1"), {"board": BOARD, "mode": "stereo"})
         assert r.status_code == 202, r.text
         jid = r.json()["id"]
-        conn = sqlite3.connect(db_path(server.data_dir))
+        conn = connect_data_dir(server.data_dir)
         rows = conn.execute("SELECT camera, idx, name FROM job_inputs WHERE job_id = ? ORDER BY camera, idx",
                             (jid,)).fetchall()
         conn.close()
@@ -37,7 +36,7 @@ def test_cam1_reordered_by_name(server: Server, datasets: Path) -> None:
 
 
 def _stored_pairs(server: Server, jid: str) -> list[tuple[str, str]]:
-    conn = sqlite3.connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     rows = conn.execute("SELECT camera, idx, name FROM job_inputs WHERE job_id = ? ORDER BY camera, idx",
                         (jid,)).fetchall()
     conn.close()

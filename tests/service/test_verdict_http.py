@@ -5,17 +5,16 @@ valid-intrinsics region."""
 from __future__ import annotations
 
 import io
-import sqlite3
 from pathlib import Path
 
 import pytest
 
-from store.db import db_path
+from store.db import connect_data_dir
 from tests.service.conftest import BOARD, Server, assert_error_shape, image_files, left_images, submit, wait_done
 
 
 def _counts(server: Server) -> dict[str, int]:
-    conn = sqlite3.connect(db_path(server.data_dir))
+    conn = connect_data_dir(server.data_dir)
     try:
         return {t: conn.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0]
                 for t in ("jobs", "job_inputs", "results", "result_models", "blobs")}

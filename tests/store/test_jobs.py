@@ -2,7 +2,6 @@
 lease expiry, results written once per job."""
 from __future__ import annotations
 
-import sqlite3
 import threading
 from pathlib import Path
 
@@ -10,7 +9,7 @@ import pytest
 
 from store import open_data_dir
 from store.blobs import BlobStore
-from store.db import connect, db_path
+from store.db import Conn, IntegrityError, connect_data_dir
 from store.jobs import (
     IdempotencyConflict,
     NewInput,
@@ -31,7 +30,7 @@ from store.results import ResultSet, complete_job, count_results, get_result, pu
 
 
 @pytest.fixture
-def store(tmp_path: Path) -> tuple[sqlite3.Connection, BlobStore]:
+def store(tmp_path: Path) -> tuple[Conn, BlobStore]:
     conn, blobs = open_data_dir(tmp_path)
     yield conn, blobs
     conn.close()
@@ -58,7 +57,7 @@ def test_failed_creation_leaves_nothing(store) -> None:
     conn, blobs = store
     job = _job(blobs, 2)
     job.inputs.append(job.inputs[0])  # duplicate (camera, idx): the transaction must fail as a whole
-    with pytest.raises(sqlite3.IntegrityError):
+    with pytest.raises(IntegrityError):
         create_job(conn, job)
     assert conn.execute("SELECT COUNT(*) FROM jobs").fetchone()[0] == 0
     assert conn.execute("SELECT COUNT(*) FROM job_inputs").fetchone()[0] == 0
@@ -83,7 +82,7 @@ def test_concurrent_claims_take_each_job_once(tmp_path: Path, store) -> None:
     lock = threading.Lock()
 
     def claimer(k: int) -> None:
-        c = connect(db_path(tmp_path))
+        c = connect_data_dir(tmp_path)
         while (cl := claim_job(c, f"w{k}", 30)) is not None:
             with lock:
                 claimed.append(cl.job_id)
@@ -149,7 +148,7 @@ def test_results_written_once_and_replaced(store) -> None:
     assert conn.execute("SELECT COUNT(*) FROM result_models WHERE job_id = ?", (jid,)).fetchone()[0] == 1
     put_report_section(conn, jid, "later", "<p>later</p>", position=200)
     assert report_sections(conn, jid) == [("extra", "<p>x</p>"), ("later", "<p>later</p>")]
-    with pytest.raises(sqlite3.IntegrityError):  # the schema itself forbids a second result set
+    with pytest.raises(IntegrityError):  # the schema itself forbids a second result set
         conn.execute("INSERT INTO results (job_id, attempt, document, created_at) VALUES (?, 9, '{}', 0)", (jid,))
 
 

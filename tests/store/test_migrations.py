@@ -1,13 +1,14 @@
-"""Migrations applied to an empty database give the declared schema."""
+"""Migrations applied to an empty database give the declared schema (on
+the run's backend: --db)."""
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
 import pytest
 
-from store.db import connect
+from store.db import Conn, IntegrityError, connect, connect_data_dir, dialect
 from store.migrate import applied_versions, list_migrations, migrate
+from store.schema import describe
 
 # The declared schema: table -> columns (in order). Changing a migration
 # without updating this (or vice versa) fails the test.
@@ -53,33 +54,34 @@ DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_
 
 
 @pytest.fixture
-def conn(tmp_path: Path) -> sqlite3.Connection:
-    c = connect(tmp_path / "db.sqlite3")
+def conn(tmp_path: Path) -> Conn:
+    """An empty database on the run's backend (its own schema on PostgreSQL)."""
+    c = connect_data_dir(tmp_path)
     yield c
     c.close()
 
 
-def test_empty_database_gets_declared_schema(conn: sqlite3.Connection) -> None:
+def test_empty_database_gets_declared_schema(conn: Conn) -> None:
     applied = migrate(conn)
     assert applied == [m.version for m in list_migrations()] and applied[0] == 1
-    tables = {r[0] for r in conn.execute(
-        "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'")}
-    assert tables == set(DECLARED)
+    schema = describe(conn)
+    assert set(schema) == set(DECLARED)
     for table, cols in DECLARED.items():
-        assert [r[1] for r in conn.execute(f"PRAGMA table_info({table})")] == cols, table
-    indexes = {r[0] for r in conn.execute(
-        "SELECT name FROM sqlite_master WHERE type = 'index' AND name NOT LIKE 'sqlite_autoindex%'")}
-    assert indexes == DECLARED_INDEXES
-    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert [c.name for c in schema[table].columns] == cols, table
+    assert {name for t in schema.values() for name in t.indexes} == DECLARED_INDEXES
+    if dialect(conn) == "sqlite":
+        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
 
-def test_connection_pragmas(conn: sqlite3.Connection) -> None:
+def test_sqlite_connection_pragmas(tmp_path: Path) -> None:
+    conn = connect(tmp_path / "db.sqlite3")
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
     assert conn.execute("PRAGMA busy_timeout").fetchone()[0] >= 5000
+    conn.close()
 
 
-def test_migrate_is_idempotent_and_recorded(conn: sqlite3.Connection) -> None:
+def test_migrate_is_idempotent_and_recorded(conn: Conn) -> None:
     migrate(conn)
     assert migrate(conn) == []
     assert applied_versions(conn) == {m.version for m in list_migrations()}
@@ -87,21 +89,21 @@ def test_migrate_is_idempotent_and_recorded(conn: sqlite3.Connection) -> None:
     assert [(r[0], r[1]) for r in rows] == [(m.version, m.name) for m in list_migrations()]
 
 
-def test_failing_migration_leaves_nothing(tmp_path: Path, conn: sqlite3.Connection) -> None:
+def test_failing_migration_leaves_nothing(tmp_path: Path, conn: Conn) -> None:
     d = tmp_path / "migs"
     d.mkdir()
     (d / "0001_ok.sql").write_text("CREATE TABLE a (x INTEGER);\n")
     (d / "0002_bad.sql").write_text("CREATE TABLE b (y INTEGER);\nINSERT INTO nope VALUES (1);\n")
-    with pytest.raises(sqlite3.OperationalError):
+    with pytest.raises(Exception, match="nope"):  # sqlite3.OperationalError / psycopg UndefinedTable
         migrate(conn, d)
     assert applied_versions(conn) == {1}
-    names = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    names = set(describe(conn))
     assert "a" in names and "b" not in names  # 0002 rolled back as a whole
 
 
-def test_foreign_keys_enforced(conn: sqlite3.Connection) -> None:
+def test_foreign_keys_enforced(conn: Conn) -> None:
     migrate(conn)
-    with pytest.raises(sqlite3.IntegrityError):
+    with pytest.raises(IntegrityError):
         conn.execute("INSERT INTO job_cameras (job_id, camera, serial) VALUES ('nope', 0, 'S1')")
 
 

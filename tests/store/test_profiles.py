@@ -2,12 +2,12 @@
 old versions stay readable, the same config again adds nothing."""
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
 
 import pytest
 
 from store import open_data_dir
+from store.db import Conn
 from store.profiles import get_profile, list_profiles, parse_ref, profile_versions, put_profile
 
 A = {"board": "chessboard:9x6:0.025", "gates": {"mpe_px": 1.0}}
@@ -15,13 +15,13 @@ B = {"board": "chessboard:9x6:0.025", "gates": {"mpe_px": 0.5}}
 
 
 @pytest.fixture
-def conn(tmp_path: Path) -> sqlite3.Connection:
+def conn(tmp_path: Path) -> Conn:
     c, _ = open_data_dir(tmp_path / "data")
     yield c
     c.close()
 
 
-def test_versions(conn: sqlite3.Connection) -> None:
+def test_versions(conn: Conn) -> None:
     p1, created1 = put_profile(conn, "line3", A, description="first", now=100.0)
     assert (p1.version, created1) == (1, True)
     same, created = put_profile(conn, "line3", {"gates": {"mpe_px": 1.0}, "board": A["board"]}, description="first")
@@ -42,7 +42,7 @@ def test_versions(conn: sqlite3.Connection) -> None:
     assert (p3.version, created3) == (3, True)
 
 
-def test_names_and_refs(conn: sqlite3.Connection) -> None:
+def test_names_and_refs(conn: Conn) -> None:
     for bad in ("", "a b", "-x", "x@1", "a/b", "x" * 101):
         with pytest.raises(ValueError):
             put_profile(conn, bad, A)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from calib.config import CalibrationConfig
 from store import open_data_dir
+from store.db import dialect
 from store.jobs import NewInput, NewJob, create_job, get_job, progress_history
 from store.results import count_results, get_result
 from worker.options import WorkerOptions
@@ -93,7 +94,7 @@ def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) 
         attempts = {p["attempt"] for p in progress_history(conn, jid)}
         assert attempts == {1, 2}  # progress rows from both runs, the first cut short
         assert conn.execute("SELECT COUNT(*) FROM result_models WHERE job_id = ?", (jid,)).fetchone()[0] == 1
-        assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        assert dialect(conn) == "postgresql" or conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     finally:
         conn.close()
 

@@ -10,9 +10,8 @@ are in worker.jobs.common.
 """
 from __future__ import annotations
 
-import sqlite3
-
 from store.blobs import BlobStore
+from store.db import Conn
 from store.jobs import Claim
 from worker.jobs.calibration import run_calibration
 from worker.jobs.common import LeaseLost, Outcome, ThrottledProgress
@@ -23,7 +22,7 @@ from worker.jobs.stereo_error_model import run_stereo_error_model
 RUNNERS = {"stereo_error_model": run_stereo_error_model, "selfcal": run_selfcal}
 
 
-def run_claimed_job(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim,
+def run_claimed_job(conn: Conn, blobs: BlobStore, claim: Claim,
                     progress_min_interval: float = 0.5, detect_threads: int | None = None) -> Outcome:
     """Execute ``claim`` to a terminal state; returns "succeeded", "failed"
     or "lost" (someone else owns the job now; nothing was written)."""

@@ -2,18 +2,17 @@
 calib.pipeline, then models, corners and report stored in one transaction."""
 from __future__ import annotations
 
-import sqlite3
-
 from calib.config import CalibrationConfig
 from calib.pipeline import run_pipeline, run_pipeline_from_observations
 from store.blobs import BlobStore
+from store.db import Conn
 from store.jobs import Claim, job_inputs
 from store.results import complete_job
 from worker.jobs.common import Outcome, ThrottledProgress, load_corners, load_images, run_to_terminal, store_artifacts
 from worker.provenance import provenance
 
 
-def run_calibration(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
+def run_calibration(conn: Conn, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
                     detect_threads: int | None = None) -> Outcome:
     def body():
         config = CalibrationConfig.model_validate(claim.config)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import io
 import logging
-import sqlite3
 import time
 import traceback
 from collections.abc import Callable
@@ -20,6 +19,7 @@ from calib.io.images import decode_gray
 from calib.pipeline import PipelineResult
 from calib.types import ImageInput, ViewObservation
 from store.blobs import BlobStore
+from store.db import Conn
 from store.followups import FollowupInfo, followup_info
 from store.jobs import Claim, Job, JobInput, fail_job, get_job, set_progress
 from store.results import ResultSet, StoredResult, get_result
@@ -46,7 +46,7 @@ class ThrottledProgress:
     on every stage change, at the end of a stage, and otherwise at most every
     ``min_interval`` seconds. Raises LeaseLost when the job was taken away."""
 
-    def __init__(self, conn: sqlite3.Connection, claim: Claim, min_interval: float) -> None:
+    def __init__(self, conn: Conn, claim: Claim, min_interval: float) -> None:
         self.conn, self.claim, self.min_interval = conn, claim, min_interval
         self._last_stage: str | None = None
         self._last_t = 0.0
@@ -60,7 +60,7 @@ class ThrottledProgress:
             raise LeaseLost(self.claim.job_id)
 
 
-def run_to_terminal(conn: sqlite3.Connection, claim: Claim, body: Callable[[], Callable[[], bool]]) -> Outcome:
+def run_to_terminal(conn: Conn, claim: Claim, body: Callable[[], Callable[[], bool]]) -> Outcome:
     """The one error ladder. ``body()`` does the work and returns the commit
     step (a callable writing the results in one transaction, False when the
     claim no longer owns the job). CalibError -> failed with its code;
@@ -135,7 +135,7 @@ def store_artifacts(blobs: BlobStore, result: PipelineResult, images: list[list[
                      corners_sha256=put_text(blobs, sizes, corners) if corners is not None else None)
 
 
-def parent_of(conn: sqlite3.Connection, parent_id: str) -> tuple[Job, StoredResult | None]:
+def parent_of(conn: Conn, parent_id: str) -> tuple[Job, StoredResult | None]:
     """The parent job of a follow-up and its result (None unless succeeded)."""
     parent = get_job(conn, parent_id)
     if parent is None:
@@ -153,7 +153,7 @@ def parent_models(blobs: BlobStore, result: StoredResult | None, parent_id: str)
             for c in sorted(result.models)]
 
 
-def require_followup(conn: sqlite3.Connection, claim: Claim) -> FollowupInfo:
+def require_followup(conn: Conn, claim: Claim) -> FollowupInfo:
     """The follow-up row (options, payload) of a claimed follow-up job."""
     info = followup_info(conn, claim.job_id)
     if info is None:

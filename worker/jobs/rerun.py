@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import io
 import logging
-import sqlite3
 from typing import Any
 
 import numpy as np
@@ -19,6 +18,7 @@ from calib.pipeline import run_pipeline, run_pipeline_from_observations
 from calib.types import ViewObservation
 from report.sections_followup import config_changes, projection_diff_map, rerun_link_section, rerun_section
 from store.blobs import BlobStore
+from store.db import Conn
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
 from store.jobs import Claim, JobInput, job_inputs
 from store.results import ResultSet
@@ -39,7 +39,7 @@ from worker.provenance import provenance
 log = logging.getLogger(__name__)
 
 
-def run_rerun(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
+def run_rerun(conn: Conn, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
               detect_threads: int | None = None) -> Outcome:
     def body():
         rs, extra = _rerun(conn, blobs, claim, require_followup(conn, claim), progress, detect_threads)
@@ -116,7 +116,7 @@ def observations_from_corners(text: str, board: BoardSpec, inputs: list[JobInput
     return [mark_wrong_sizes(out[cam]) for cam in sorted(out)]
 
 
-def _rerun(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, info: FollowupInfo, progress: Any,
+def _rerun(conn: Conn, blobs: BlobStore, claim: Claim, info: FollowupInfo, progress: Any,
            detect_threads: int | None) -> tuple[ResultSet, FollowupCompletion]:
 
     config = CalibrationConfig.model_validate(claim.config)

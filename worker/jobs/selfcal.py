@@ -3,7 +3,6 @@ rig's models; the updated extrinsics make the rig's next calibration version
 (camera 1's new model file, camera 0's unchanged one; the parent's are kept)."""
 from __future__ import annotations
 
-import sqlite3
 from typing import Any
 
 import numpy as np
@@ -15,6 +14,7 @@ from calib.selfcal.rig import rectify_rig, selfcal_rig
 from calib.stereo.rig import stereo_summary
 from report.sections_followup import selfcal_section, standalone_page
 from store.blobs import BlobStore
+from store.db import Conn
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
 from store.jobs import Claim, job_inputs
 from store.results import ResultSet
@@ -33,7 +33,7 @@ from worker.jobs.common import (
 from worker.provenance import provenance
 
 
-def run_selfcal(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
+def run_selfcal(conn: Conn, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
                 detect_threads: int | None = None) -> Outcome:
     def body():
         try:
@@ -56,7 +56,7 @@ def updated_model1(model0: Any, model1: Any, rt_cam1_cam0: np.ndarray) -> Any:
     return mrcal.cameramodel(intrinsics=model1.intrinsics(), imagersize=model1.imagersize(), rt_cam_ref=rt_cam1_ref)
 
 
-def _selfcal(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, info: FollowupInfo,
+def _selfcal(conn: Conn, blobs: BlobStore, claim: Claim, info: FollowupInfo,
                  progress: Any) -> tuple[ResultSet, FollowupCompletion]:
     """selfcal_rig on the parent's models; camera 1's updated model and
     camera 0's unchanged one are the job's result models: the next version."""

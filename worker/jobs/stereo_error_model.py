@@ -4,13 +4,13 @@ own calibration pairs); the document is stored linked to the calibration
 and its section is added to the calibration's report."""
 from __future__ import annotations
 
-import sqlite3
 from typing import Any
 
 from calib.config import CalibrationConfig
 from calib.stereo_errors.model import build_error_model
 from report.sections_followup import standalone_page, stereo_errors_section
 from store.blobs import BlobStore
+from store.db import Conn
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
 from store.jobs import Claim, job_inputs
 from store.results import ResultSet
@@ -33,7 +33,7 @@ from worker.provenance import provenance
 MAX_FALLBACK_PAIRS = 2
 
 
-def run_stereo_error_model(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
+def run_stereo_error_model(conn: Conn, blobs: BlobStore, claim: Claim, progress: ThrottledProgress,
                            detect_threads: int | None = None) -> Outcome:
     def body():
         try:
@@ -45,7 +45,7 @@ def run_stereo_error_model(conn: sqlite3.Connection, blobs: BlobStore, claim: Cl
     return run_to_terminal(conn, claim, body)
 
 
-def _error_model(conn: sqlite3.Connection, blobs: BlobStore, claim: Claim, info: FollowupInfo,
+def _error_model(conn: Conn, blobs: BlobStore, claim: Claim, info: FollowupInfo,
                      progress: Any) -> tuple[ResultSet, FollowupCompletion]:
     """build_error_model with the parent's models; the document is stored
     linked to the parent, its section goes into the parent's report."""
