@@ -135,6 +135,7 @@ def create_jobs(conn: Conn, jobs: list[tuple[NewJob, float]]) -> list[str]:
                 " max_attempts, created_at, updated_at) VALUES (?, 'queued', ?, ?, ?, ?, '', ?, ?, ?)",
                 (job_id, job.mode, job.input_kind, json.dumps(job.config), job.station, job.max_attempts, now, now))
             insert_inputs(conn, job_id, job.inputs, job.camera_serials, now)
+            defer(conn, job_id, "calibration", None)
             ids.append(job_id)
     return ids
 
