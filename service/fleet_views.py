@@ -8,21 +8,32 @@ import datetime as dt
 import io
 import sqlite3
 import threading
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from typing import Any
 
 import numpy as np
 
 from calib.fleet.drift import CameraDrift, camera_drift, difference_map_png, rig_change
-from calib.fleet.stats import FIGURES, Z_LIMIT, group_stats
+from calib.fleet.stats import Z_LIMIT, sorted_group_stats
 from service.auth import Principal
 from service.errors import ApiError, not_found
 from service.presenters import API, iso
 from store.blobs import BlobStore
-from store.figures import FigureRow, figure_ids, fleet_rows, job_figures, job_kinds, serial_job_ids
+from store.figures import (
+    DAY_STAT_COLUMNS,
+    STATION_STAT_COLUMNS,
+    FigureRow,
+    FleetWindow,
+    figure_ids,
+    fleet_window,
+    job_figures,
+    job_kinds,
+    serial_job_ids,
+)
 from store.results import get_result
 
 CAMERAS = "/api/v1/cameras"
+EPOCH = dt.date(1970, 1, 1)
 
 
 def _figure_view(r: FigureRow) -> dict[str, Any]:
@@ -182,24 +193,40 @@ def fleet_stats(conn: sqlite3.Connection, principal: Principal, *, station: str 
     figures per group, and outliers (robust z > ``z_limit``), over the
     figures rows that match the filters (a station key: its station only)."""
     only = principal.station_filter
+    by_station = group_by != "day"
     if only is not None and station is not None and station != only:
-        rows: list[tuple[Any, ...]] = []
+        win = FleetWindow(rows=[], groups=[] if by_station else None, failing=[])
     else:
-        rows = fleet_rows(conn, station=only or station, since=since, until=until, lensmodel=lensmodel,
-                          imagersize=imagersize)
-    # FLEET_COLUMNS: id, station, created_at, verdict, failing_gates, fx..mpe_px
-    if group_by == "day":
-        keys = [_day(r[2]) for r in rows]
+        win = fleet_window(conn, by_station=by_station, station=only or station, since=since, until=until,
+                           lensmodel=lensmodel, imagersize=imagersize)
+    gates: dict[str, Counter[str]] = {}
+    if by_station:
+        # STATION_STAT_COLUMNS: id, fx .. mpe_px; the counts come with the groups
+        assert win.groups is not None
+        table = np.array(win.rows, dtype=float).reshape(len(win.rows), len(STATION_STAT_COLUMNS))
+        keys = [k if k is not None else "" for k, *_ in win.groups]
+        starts = np.cumsum([0] + [g[1] for g in win.groups[:-1]]).astype(np.int64) if win.groups else \
+            np.zeros(0, np.int64)
+        passed: Any = ([g[2] for g in win.groups], [g[3] for g in win.groups])
+        values = table[:, 1:]
+        for st, _t, f in win.failing:
+            gates.setdefault(st if st is not None else "", Counter()).update(g for g in f.split(",") if g)
     else:
-        keys = [r[1] if r[1] is not None else "" for r in rows]
-    values = np.array([r[5:11] for r in rows], dtype=float) if rows else np.zeros((0, len(FIGURES)))
-    groups = group_stats(keys, values, [r[3] for r in rows], [r[4] for r in rows],
-                         [(r[0],) for r in rows], z_limit)
-    who = figure_ids(conn, [o["ids"][0] for g in groups for o in g.outliers])
+        # DAY_STAT_COLUMNS: id, created_at, passed (1 / 0 / NaN), fx .. mpe_px
+        table = np.array(win.rows, dtype=float).reshape(len(win.rows), len(DAY_STAT_COLUMNS))
+        days = np.floor(table[:, 1] / 86400.0).astype(np.int64)
+        starts = np.flatnonzero(np.r_[True, days[1:] != days[:-1]]) if len(days) else np.zeros(0, np.int64)
+        keys = [(EPOCH + dt.timedelta(days=int(d))).isoformat() for d in days[starts]]
+        passed, values = table[:, 2], table[:, 3:]
+        for _st, t, f in win.failing:
+            gates.setdefault(_day(t), Counter()).update(g for g in f.split(",") if g)
+    groups = sorted_group_stats(keys, starts, values, passed, gates, table[:, 0].astype(np.int64), z_limit)
+    rows = win.rows
+    who = figure_ids(conn, [int(o["ids"]) for g in groups for o in g.outliers])
     outliers = []
     for g in groups:
         for o in g.outliers:
-            job_id, camera, serial, st, t = who[o["ids"][0]]
+            job_id, camera, serial, st, t = who[int(o["ids"])]
             outliers.append({"job_id": job_id, "camera": camera, "serial": serial, "station": st,
                              "created_at": iso(t), "group": g.key, "max_abs_z": o["max_abs_z"],
                              "figures": o["figures"],

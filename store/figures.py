@@ -228,6 +228,83 @@ def fleet_rows(conn: sqlite3.Connection, *, station: str | None = None, since: f
     return cur.fetchall()
 
 
+# what the statistics read of each row, all numbers: the row id, (per-day
+# groups only) the time and the camera's verdict as 1 pass / 0 fail / NULL,
+# and the figures
+STATION_STAT_COLUMNS = ("id", "fx", "fy", "cx", "cy", "rms_px", "mpe_px")
+DAY_STAT_COLUMNS = ("id", "created_at", "passed", "fx", "fy", "cx", "cy", "rms_px", "mpe_px")
+_FIGURES_SQL = "fx, fy, cx, cy, rms_px, mpe_px"
+_PASSED_SQL = "CASE verdict WHEN 'pass' THEN 1 WHEN 'fail' THEN 0 END"
+
+
+@dataclass
+class FleetWindow:
+    """The figures rows of a window in group order, for the statistics.
+
+    rows: plain number tuples. Grouped by station: STATION_STAT_COLUMNS,
+    sorted by station, ``groups`` [(station, rows, passed, failed)] in the
+    same order (a group's rows are contiguous). Per day: DAY_STAT_COLUMNS
+    sorted by created_at (the caller cuts days), ``groups`` None.
+    failing: (station, created_at, failing_gates) of only the rows with
+    failing gates (a minority)."""
+
+    rows: list[tuple[Any, ...]]
+    groups: list[tuple[str | None, int, int, int]] | None
+    failing: list[tuple[str | None, float, str]]
+
+
+def _window_filters(station: str | None, since: float | None, until: float | None, lensmodel: str | None,
+                    imagersize: tuple[int, int] | None) -> tuple[str, list[Any]]:
+    where: list[str] = []
+    args: list[Any] = []
+    for col, val in (("station", station), ("lensmodel", lensmodel)):
+        if val is not None:
+            where.append(f"{col} = ?")
+            args.append(val)
+    if imagersize is not None:
+        where += ["width = ?", "height = ?"]
+        args += list(imagersize)
+    if since is not None:
+        where.append("created_at >= ?")
+        args.append(since)
+    if until is not None:
+        where.append("created_at < ?")
+        args.append(until)
+    return (" WHERE " + " AND ".join(where)) if where else "", args
+
+
+def fleet_window(conn: sqlite3.Connection, *, by_station: bool, station: str | None = None,
+                 since: float | None = None, until: float | None = None, lensmodel: str | None = None,
+                 imagersize: tuple[int, int] | None = None) -> FleetWindow:
+    """The figures rows matching the filters, compactly (:class:`FleetWindow`):
+    grouped by station when ``by_station``, else in time order. Without a
+    lens model or imager size filter the rows come from a covering index
+    (migration 0007) in that order: no table access and no sort."""
+    where, args = _window_filters(station, since, until, lensmodel, imagersize)
+    for _attempt in range(5):
+        groups = None
+        if by_station:
+            groups = [(r[0], int(r[1]), int(r[2] or 0), int(r[3] or 0)) for r in conn.execute(
+                f"SELECT station, COUNT(*), SUM(CASE WHEN verdict = 'pass' THEN 1 ELSE 0 END),"
+                f" SUM(CASE WHEN verdict = 'fail' THEN 1 ELSE 0 END) FROM camera_figures{where}"
+                " GROUP BY station ORDER BY station", args)]
+            cur = conn.execute(f"SELECT id, {_FIGURES_SQL} FROM camera_figures{where} ORDER BY station", args)
+        else:
+            cur = conn.execute(f"SELECT id, created_at, {_PASSED_SQL}, {_FIGURES_SQL} FROM camera_figures{where}"
+                               " ORDER BY created_at", args)
+        cur.row_factory = None  # plain tuples: ~3x faster than sqlite3.Row here
+        rows = cur.fetchall()
+        # two statements: a job finishing between them shifts the groups; then read again
+        if groups is None or sum(g[1] for g in groups) == len(rows):
+            break
+    else:
+        raise RuntimeError("the figures table kept changing while the statistics were read")
+    cur = conn.execute(f"SELECT station, created_at, failing_gates FROM camera_figures{where}"
+                       f" {'AND' if where else 'WHERE'} failing_gates <> ''", args)
+    cur.row_factory = None
+    return FleetWindow(rows=rows, groups=groups, failing=cur.fetchall())
+
+
 def figure_ids(conn: sqlite3.Connection, ids: list[int]) -> dict[int, tuple[str, int, str | None, str | None, float]]:
     """figures row id -> (job id, camera, serial, station, created_at)."""
     out = {}

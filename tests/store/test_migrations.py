@@ -47,7 +47,7 @@ DECLARED = {
 DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
                     "job_cameras_serial", "job_inputs_sha", "job_progress_job", "api_keys_station",
                     "jobs_parent", "stereo_error_models_calibration", "camera_figures_serial",
-                    "camera_figures_station", "camera_figures_created", "camera_figures_job_verdict",
+                    "camera_figures_station_stats", "camera_figures_created_stats", "camera_figures_job_verdict",
                     "batches_created", "batch_jobs_position",
                     "capture_sessions_status", "capture_frames_sha"}
 
