@@ -37,6 +37,14 @@ from bench.common import datasets_root, wait_healthy  # noqa: E402
 DAY = 86400.0
 
 
+def server_cpu_s(pid: int) -> float:
+    """User + system CPU seconds the process ``pid`` has used (Linux /proc):
+    wall times are upper bounds on a loaded machine, CPU time per request is
+    what the request itself costs."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def p95(xs: list[float]) -> float:
     return float(np.percentile(np.asarray(xs) * 1000.0, 95))
 
@@ -144,39 +152,46 @@ def main() -> int:
                 assert r.status_code == 200, (path, r.status_code, r.text[:300])
                 return dt, r
 
+            cpu: dict[str, float] = {}
+
             def series(make, n: int = a.repeat) -> tuple[list[float], httpx.Response]:
                 timed(*make(0))  # warm
                 out, last = [], None
+                c0 = server_cpu_s(proc.pid)
                 for i in range(n):
                     t, last = timed(*make(i))
                     out.append(t)
+                cpu["last"] = (server_cpu_s(proc.pid) - c0) / n * 1000.0
                 return out, last
 
             rows = []
             base, _ = series(lambda i: ("/healthz", None))
-            rows.append(("GET /healthz (baseline)", p95(base), None))
+            rows.append(("GET /healthz (baseline)", p95(base), None, cpu["last"]))
             lst, r = series(lambda i: ("/api/v1/calibrations", {"station": f"ST{int(rng.integers(a.stations)):03d}",
                                                                 "status": "succeeded", "verdict": "fail",
                                                                 "since": str(since30), "limit": 50}))
-            rows.append(("list: station+status+verdict+since, 50/page", p95(lst), len(r.json()["items"])))
+            rows.append(("list: station+status+verdict+since, 50/page", p95(lst), len(r.json()["items"]), cpu["last"]))
             lst2, r = series(lambda i: ("/api/v1/calibrations", {"verdict": "pass", "limit": 50}))
-            rows.append(("list: verdict=pass, 50/page (all stations)", p95(lst2), len(r.json()["items"])))
+            rows.append(("list: verdict=pass, 50/page (all stations)", p95(lst2), len(r.json()["items"]), cpu["last"]))
             hist, r = series(lambda i: (f"/api/v1/cameras/SN{int(rng.integers(a.serials)):06d}", None))
-            rows.append(("camera history", p95(hist), len(r.json()["versions"])))
+            rows.append(("camera history", p95(hist), len(r.json()["versions"]), cpu["last"]))
             fl, r = series(lambda i: ("/api/v1/fleet", {"since": str(since30), "group_by": "station"}), 15)
-            rows.append(("/api/v1/fleet, 30 days, by station", p95(fl), r.json()["count"]))
+            rows.append(("/api/v1/fleet, 30 days, by station", p95(fl), r.json()["count"], cpu["last"]))
             fl_all, r = series(lambda i: ("/api/v1/fleet", {"group_by": "station"}), 8)
-            rows.append((f"/api/v1/fleet, all {a.versions}, by station", p95(fl_all), r.json()["count"]))
+            rows.append((f"/api/v1/fleet, all {a.versions}, by station", p95(fl_all), r.json()["count"], cpu["last"]))
             drifts, sig = [], []
+            c0 = server_cpu_s(proc.pid)
             for x in real:
                 for y in real:
                     if x != y:
                         t, r = timed("/api/v1/cameras/REAL-1/drift", {"from": x, "to": y})
                         drifts.append(t)
                         sig.append(r.json()["significant"])
+            drift_cpu = (server_cpu_s(proc.pid) - c0) / len(drifts) * 1000.0
             cached, _ = series(lambda i: ("/api/v1/cameras/REAL-1/drift", {"from": real[0], "to": real[1]}), 10)
-            rows.append(("drift, two real calibrations (6 pairs, uncached; max)", max(drifts) * 1000, sum(sig)))
-            rows.append(("drift, repeated (cached)", p95(cached), None))
+            rows.append(("drift, two real calibrations (6 pairs, uncached; max)", max(drifts) * 1000, sum(sig),
+                         drift_cpu))
+            rows.append(("drift, repeated (cached)", p95(cached), None, cpu["last"]))
             # console pages, signed in with the same key
             cc = httpx.Client(base_url=url, timeout=60, follow_redirects=True)
             assert cc.post("/signin", data={"api_key": token}).status_code == 200
@@ -192,14 +207,16 @@ def main() -> int:
                     ts.append(time.perf_counter() - t)
                     assert r.status_code == 200, (path, r.status_code)
                     size = len(r.content)
-                rows.append((f"{name} [{size / 1024:.0f} kB]", p95(ts), size))
-            print(f"{'request':60s} {'p95 ms':>9s} {'x healthz':>9s} {'n':>8s}")
-            for name, ms, n in rows:
-                print(f"{name:60s} {ms:9.1f} {ms / rows[0][1]:9.1f} {'' if n is None else n:>8}")
+                rows.append((f"{name} [{size / 1024:.0f} kB]", p95(ts), size, None))
+            print(f"{'request':60s} {'p95 ms':>9s} {'x healthz':>9s} {'n':>8s} {'cpu ms':>8s}")
+            for name, ms, n, c in rows:
+                print(f"{name:60s} {ms:9.1f} {ms / rows[0][1]:9.1f} {'' if n is None else n:>8} "
+                      f"{'' if c is None else f'{c:.1f}':>8}")
         finally:
             proc.terminate()
             proc.wait(timeout=30)
-    print(json.dumps({"note": "p95 in ms; 'n' = items / versions / rows counted / significant pairs / bytes"}))
+    print(json.dumps({"note": "p95 in ms; 'n' = items / versions / rows counted / significant pairs / bytes; 'cpu ms' = the"
+                      " server's CPU time per request (mean)"}))
     return 0
 
 
