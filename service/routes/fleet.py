@@ -7,7 +7,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query, Request
-from fastapi.responses import Response
+from fastapi.responses import JSONResponse, Response
 
 from service.auth import ReadKey
 from service.deps import BlobsDep, ConnDep
@@ -69,10 +69,11 @@ def fleet(conn: ConnDep, principal: ReadKey,
           until: Annotated[str | None, Query(max_length=64)] = None,
           lensmodel: Annotated[str | None, Query(max_length=200)] = None,
           imagersize: Annotated[str | None, Query(max_length=20, description="WIDTHxHEIGHT, e.g. 1280x720")] = None,
-          group_by: Annotated[Literal["station", "day"], Query()] = "station") -> dict:
+          group_by: Annotated[Literal["station", "day"], Query()] = "station") -> JSONResponse:
     """Per group: counts, pass rate, failing gates by frequency, median and
     MAD of fx, fy, cx, cy, RMS, MPE; ``outliers``: cameras more than 3.5
     robust z from their group's median. A station key sees its station."""
-    return fleet_stats(conn, principal, station=station, since=time_param("since", since),
+    # the document holds only JSON types already: skip FastAPI's generic encoder (~5x json.dumps on it)
+    return JSONResponse(fleet_stats(conn, principal, station=station, since=time_param("since", since),
                        until=time_param("until", until), lensmodel=lensmodel,
-                       imagersize=parse_imagersize(imagersize), group_by=group_by)
+                       imagersize=parse_imagersize(imagersize), group_by=group_by))
