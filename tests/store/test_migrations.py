@@ -44,7 +44,7 @@ DECLARED = {
     "capture_frames": ["session_id", "idx", "camera", "name", "sha256", "size_bytes", "width", "height",
                        "corners"],
 }
-DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_created", "jobs_idempotency",
+DECLARED_INDEXES = {"jobs_queue", "jobs_station_created", "jobs_station_status_created", "jobs_created", "jobs_idempotency",
                     "job_cameras_serial", "job_inputs_sha", "job_progress_job", "api_keys_station",
                     "jobs_parent", "stereo_error_models_calibration", "camera_figures_serial",
                     "camera_figures_station_stats", "camera_figures_created_stats", "camera_figures_job_verdict",
