@@ -1,7 +1,9 @@
 """Drift between two calibrations of one camera (or rig).
 
-For each camera: ``mrcal.projection_diff`` of the two models on a grid over
-the imager (the implied rotation/translation between them fitted with the
+For each camera: the projection difference of ``mrcal.projection_diff``
+(:func:`projection_difference`: the same computation with a converging
+solver for the implied transform) of the two models on a grid over the
+imager (the implied rotation/translation between them fitted with the
 models' uncertainties, as mrcal recommends), evaluated at the working
 distance, and the two models' projection uncertainties at the same grid
 points (``mrcal.projection_uncertainty``, worst-direction 1-sigma px). The
@@ -11,10 +13,11 @@ where it is larger than the two calibrations' combined uncertainty
 over the region of interest, of ``difference / combined uncertainty``
 exceeds ``SIGNIFICANCE_RATIO`` = 2 (the typical difference is beyond two
 combined standard deviations, about the 95 % level of a Gaussian). On the
-opencv_samples_stereo_9x6 left camera, 13 views vs 7 of them gives a
-ratio of 1.4 and the right camera under the same serial 8 (at the 0.34 m
-board distance); 1.0 would call the first significant, the uncertainty
-of a 7-view solve being underestimated.
+opencv_samples_stereo_9x6 left camera (no subset search), 13 views vs 7
+of them gives a ratio of 1.06 and the right camera under the same serial
+3.5 (2.1 from the 7-view version), at the 0.31 m board distance; with
+mrcal's own implied-transform solver, which stops short of the minimum
+(:func:`implied_Rt10`), these were 1.4, 7.6 and 5.6.
 
 Region of interest: the calibration's ``config.roi`` (calib.roi); a whole
 image ROI (the default) is taken as the imager's inscribed disc, radius
@@ -31,9 +34,14 @@ from typing import Any
 import numpy as np
 
 SIGNIFICANCE_RATIO = 2.0
-# grid points across the imager (mrcal's default is 60): the uncertainty-weighted
-# fit costs ~1 ms of CPU per grid point; 16 keeps a drift under 0.5 s
+# grid points across the imager (mrcal's default is 60): 16 x 12 points resolve
+# the difference map and the median / p95 over the ROI well past the 2x
+# significance decision; the cost is in the uncertainty evaluations (a fixed
+# cost per model), not in the points
 GRID_WIDTH = 16
+# mrcal.implied_Rt10__from_unprojections' robust cost: huber with this scale
+# on the weighted squared angle (rad^2)
+_F_SCALE = (5.0 * np.pi / 180.0) ** 2
 
 
 @dataclass
@@ -81,6 +89,101 @@ def _uncertainty(model: Any, points: np.ndarray, at_infinity: bool) -> np.ndarra
         return None
 
 
+def implied_Rt10(p0: np.ndarray, v1: np.ndarray, weights: np.ndarray | None, at_infinity: bool) -> np.ndarray:
+    """The transform (Rt, (4, 3)) from camera 0 to camera 1 that best maps
+    points ``p0`` (N, 3; camera 0, at the working distance, or unit vectors at
+    infinity) onto the unit observation directions ``v1`` (N, 3) of camera 1:
+    the cost of mrcal.implied_Rt10__from_unprojections (weighted squared
+    angles, huber loss of scale 5 deg^2; a rotation only at infinity)
+    minimised from the identity (deterministic) by scipy's trust-region
+    least squares with an analytic, vectorised Jacobian, at most 200
+    evaluations (~40 ms). mrcal's own solver (dogbox from a random start,
+    gradient test disabled, numpysane per evaluation) runs to its
+    600-evaluation limit, was ~90 % of a drift's CPU time (~0.4 s), and stops
+    at a higher cost: on the opencv_samples_stereo_9x6 pairs at the 0.31 m
+    board distance this fit's cost is ~3.5x lower (rotation and translation
+    nearly trade off at that distance, so both solvers creep), which leaves
+    less of the difference unexplained; see the module docstring for the
+    figures."""
+    import mrcal
+    import scipy.optimize
+
+    p0 = p0.reshape(-1, 3)
+    v1 = v1.reshape(-1, 3)
+    w = np.ones(len(p0)) if weights is None else np.array(weights, float).ravel()
+    keep = np.isfinite(w) & np.isfinite(p0).all(axis=1) & np.isfinite(v1).all(axis=1) & (w != 0)
+    p0, v1, w = p0[keep], v1[keep], w[keep]
+    if len(p0) < 3:
+        raise ValueError("too few grid points where both calibrations project")
+
+    def rotation(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rp0, drp0_dr, _ = mrcal.rotate_point_r(r, p0, get_gradients=True)
+        inner = np.einsum("ni,ni->n", rp0, v1)
+        return 2.0 * (1.0 - inner) * w, -2.0 * np.einsum("ni,nij->nj", v1, drp0_dr) * w[:, None]
+
+    def motion(rt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q, dq_drt, _ = mrcal.transform_point_rt(rt, p0, get_gradients=True)
+        mag = np.linalg.norm(q, axis=1)
+        inner = np.einsum("ni,ni->n", q, v1)
+        dmag = np.einsum("ni,nij->nj", q, dq_drt) / mag[:, None]
+        dinner = np.einsum("ni,nij->nj", v1, dq_drt)
+        jac = 2.0 * (inner[:, None] * dmag - mag[:, None] * dinner) / (mag * mag)[:, None] * w[:, None]
+        return 2.0 * (1.0 - inner / mag) * w, jac
+
+    residual_jacobian = rotation if at_infinity else motion
+    x0 = np.zeros(3 if at_infinity else 6)
+
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def evaluate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = x.tobytes()
+        if k not in cache:
+            cache.clear()
+            cache[k] = residual_jacobian(x)
+        return cache[k]
+
+    res = scipy.optimize.least_squares(lambda x: evaluate(x)[0], x0, jac=lambda x: evaluate(x)[1], method="trf",
+                                       loss="huber", f_scale=_F_SCALE, x_scale="jac", ftol=1e-12, xtol=1e-12,
+                                       gtol=1e-12, max_nfev=200)
+    if at_infinity:
+        rt = np.zeros((4, 3))
+        rt[:3, :] = mrcal.R_from_r(res.x)
+        return rt
+    return np.asarray(mrcal.Rt_from_rt(res.x))
+
+
+def projection_difference(model0: Any, model1: Any, grid_width: int, distance_m: float | None,
+                          use_uncertainties: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """mrcal.projection_diff of two models (its defaults: the whole imager,
+    the implied transform weighted by 1 / (sigma_0 sigma_1)^2, or without
+    uncertainties the central disc of radius min(W, H) / 6), with
+    :func:`implied_Rt10` as the solver. Returns (difflen (gh, gw) px,
+    q0 (gh, gw, 2) px, Rt10 (4, 3), sigma_0 (gh, gw) px of model0 at the
+    grid points or None), sigma_0 being what the significance test needs."""
+    import mrcal
+
+    w, h = (int(x) for x in model0.imagersize())
+    at_inf = distance_m is None
+    dist = 1.0 if distance_m is None else float(distance_m)
+    v, q0 = mrcal.sample_imager_unproject(grid_width, None, w, h, [model0.intrinsics()[0], model1.intrinsics()[0]],
+                                          [model0.intrinsics()[1], model1.intrinsics()[1]], normalize=True)
+    sigma = None
+    if use_uncertainties:
+        s0, s1 = _uncertainty(model0, v[0] * dist, at_inf), _uncertainty(model1, v[1] * dist, at_inf)
+        if s0 is not None and s1 is not None:
+            sigma = (s0, s1)
+    p0 = v[0] * dist
+    if sigma is not None:
+        with np.errstate(all="ignore"):
+            weights = (1.0 / (sigma[0] * sigma[1])) ** 2
+        rt10 = implied_Rt10(p0, v[1], weights, at_inf)
+    else:
+        inside = np.hypot(q0[..., 0] - (w - 1) / 2.0, q0[..., 1] - (h - 1) / 2.0) < min(w, h) / 6.0
+        rt10 = implied_Rt10(p0[inside], v[1][inside], None, at_inf)
+    q1 = mrcal.project(mrcal.transform_point_Rt(rt10, p0), *model1.intrinsics())
+    return np.linalg.norm(q1 - q0, axis=-1), q0, rt10, (sigma[0] if sigma is not None else None)
+
+
 def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width: int = GRID_WIDTH,
                  roi: Any = None) -> CameraDrift:
     """Drift of one camera from ``model0`` to ``model1`` (mrcal.cameramodel
@@ -96,8 +199,7 @@ def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width:
         raise ValueError(f"the two calibrations have different imager sizes: {model0.imagersize()} vs "
                          f"{model1.imagersize()}")
     both = model0.optimization_inputs() is not None and model1.optimization_inputs() is not None
-    difflen, _diff, q0, rt10 = mrcal.projection_diff([model0, model1], gridn_width=grid_width,
-                                                     distance=distance_m, use_uncertainties=both)
+    difflen, q0, rt10, sigma0 = projection_difference(model0, model1, grid_width, distance_m, both)
     region = roi_dict(roi) if roi is not None else {"kind": "full"}
     if region.get("kind", "full") == "full":
         region = inscribed_disc((w, h))
@@ -111,8 +213,9 @@ def camera_drift(model0: Any, model1: Any, distance_m: float | None, grid_width:
         v1 = mrcal.transform_point_Rt(rt10, v0)
     else:
         v1 = mrcal.rotate_point_R(rt10[:3, :], v0)
-    # uncertainties at the ROI points only (the costly part)
-    s0, s1 = _uncertainty(model0, v0[roi], distance_m is None), _uncertainty(model1, v1[roi], distance_m is None)
+    # model0's uncertainty at v0 was evaluated for the fit; model1's at the points it maps them to
+    s0 = sigma0[roi] if sigma0 is not None else None
+    s1 = _uncertainty(model1, v1[roi], distance_m is None) if s0 is not None else None
     unc = None
     unc_med = ratio = None
     significant = False
