@@ -46,7 +46,8 @@ def test_fuzz_without_key_is_all_401(fuzz_server) -> None:
     srv, _ = fuzz_server
     rep = fuzz_api(srv.url, {}, max_examples=4, seed=3, modes=("positive",))
     assert not rep.failures, "\n".join(rep.failures[:20])
-    non_health = sum(n for op, n in rep.by_operation.items() if not op.endswith("/healthz"))
+    # /healthz and the static capture operator page (no data; its own requests are keyed) are open
+    non_health = sum(n for op, n in rep.by_operation.items() if not op.endswith(("/healthz", "/capture")))
     assert rep.by_status[401] == non_health > 0, rep.by_status
 
 
