@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import sqlite3
 import subprocess
 import sys
@@ -25,15 +24,10 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from bench.common import REPO, datasets_root, wait_healthy
+from bench.common import REPO, datasets_root
+from service.serve_process import ServeNotReady, start_serve
 
 BIN = REPO / ".venv" / "bin"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def baseline(paths: list[Path], board_str: str, tmp: Path) -> dict[str, float]:
@@ -106,13 +100,12 @@ def main() -> int:
         token = subprocess.run([str(BIN / "calsvc"), "keys", "create", "--station", "bench", "--scope",
                                 "submit,read"], env=env, check=True, capture_output=True,
                                text=True).stdout.strip().splitlines()[-1]
-        port = _free_port()
-        srv = subprocess.Popen([str(BIN / "calsvc"), "serve", "--port", str(port), "--workers", "1"], env=env,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        url = f"http://127.0.0.1:{port}"
         try:
-            if not wait_healthy(url, 30):
-                raise SystemExit("server not healthy")
+            srv = start_serve(None, workers=1, env=env, timeout_s=60)
+        except ServeNotReady as e:
+            raise SystemExit(f"server not healthy: {e}") from None
+        url = srv.url
+        try:
             client = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=300)
             for label, subset in (("subset search off", {"method": "none"}), ("default (mcm+det r=250)", None)):
                 cfg = {"board": a.board, "lensmodel": "LENSMODEL_OPENCV8"}
@@ -147,8 +140,7 @@ def main() -> int:
                       f"(ratio {core / (b_det + b_sol):.2f}); RMS {cam['rms_px']:.3f} px, "
                       f"{len(cam['images_used'])} views used")
         finally:
-            srv.terminate()
-            srv.wait(30)
+            srv.stop()
     return 0
 
 

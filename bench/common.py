@@ -13,17 +13,13 @@ def datasets_root() -> Path:
 
 
 def wait_healthy(url: str, timeout_s: float = 60.0) -> bool:
-    """Poll ``url``/healthz until it answers 200; False after ``timeout_s``."""
-    import time
+    """Poll ``url``/healthz until it answers 200; False after ``timeout_s``
+    (service.serve_process does the polling, as for the demo and the tests)."""
+    from service.serve_process import ServeNotReady
+    from service.serve_process import wait_healthy as _wait
 
-    import httpx
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(url + "/healthz", timeout=1).status_code == 200:
-                return True
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.1)
-    return False
+    try:
+        _wait(url, timeout_s)
+    except ServeNotReady:
+        return False
+    return True

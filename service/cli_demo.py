@@ -16,9 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,6 +24,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from service import serve_process
 from service.cli_console import Console
 
 DEMO_DATA_DIR = "./var-demo"
@@ -288,80 +286,34 @@ def _save_report(client: HttpClient, job_id: str, data_dir: Path) -> Path | None
     return path.resolve()
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def serve_command(data_dir: str, port: int, workers: int) -> list[str]:
-    """The `calsvc serve` command line (the console script next to this
-    Python when installed, else ``python -m service.cli``)."""
-    exe = Path(sys.executable).with_name("calsvc")
-    head = [str(exe)] if exe.exists() else [sys.executable, "-m", "service.cli"]
-    return head + ["serve", "--host", "127.0.0.1", "--port", str(port), "--workers", str(workers),
-                   "--data-dir", data_dir]
-
-
 @contextmanager
 def _service(args: argparse.Namespace) -> Iterator[str]:
     """Yields the base URL: --url as given, or an embedded service's."""
     if args.url:
         base = args.url.rstrip("/")
-        wait_healthy(base, args.wait if args.wait is not None else 10.0, None)
+        _wait_healthy(base, args.wait if args.wait is not None else 10.0)
         yield base
         return
-    port = args.port or free_port()
-    log = tempfile.NamedTemporaryFile(prefix="calsvc-demo-serve-", suffix=".log", delete=False)
-    cmd = serve_command(str(args.data_dir), port, args.workers)
-    _err(f"starting embedded service: {' '.join(cmd)} (log {log.name})")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    base = f"http://127.0.0.1:{port}"
+    log = Path(tempfile.NamedTemporaryFile(prefix="calsvc-demo-serve-", suffix=".log", delete=False).name)
+    port = args.port or serve_process.free_port()
+    cmd = serve_process.serve_command(str(args.data_dir), port, args.workers)
+    _err(f"starting embedded service: {' '.join(cmd)} (log {log})")
     try:
-        wait_healthy(base, args.wait if args.wait is not None else 60.0, proc, log.name)
-        yield base
+        sp = serve_process.start_serve(args.data_dir, port=port, workers=args.workers, log=log,
+                                       timeout_s=args.wait if args.wait is not None else 60.0)
+    except serve_process.ServeNotReady as e:
+        raise DemoError(f"embedded service: {e}") from None
+    try:
+        yield sp.url
     finally:
-        _stop(proc)
-        log.close()
+        sp.stop(10.0, group=True)
 
 
-def wait_health(base: str) -> bool:
-    import urllib.error
-    import urllib.request
-
+def _wait_healthy(base: str, timeout_s: float) -> None:
     try:
-        with urllib.request.urlopen(f"{base}/healthz", timeout=2.0) as r:
-            return r.status == 200
-    except (urllib.error.URLError, OSError):
-        return False
-
-
-def wait_healthy(base: str, timeout_s: float, proc: subprocess.Popen | None, log: str | None = None) -> None:
-    """Until GET /healthz answers 200; DemoError on timeout or if the
-    embedded process exits."""
-    t_end = time.monotonic() + timeout_s
-    while not wait_health(base):
-        if proc is not None and proc.poll() is not None:
-            tail = Path(log).read_text()[-2000:] if log else ""
-            raise DemoError(f"embedded service exited with status {proc.returncode}:\n{tail}")
-        if time.monotonic() > t_end:
-            raise DemoError(f"{base}/healthz not ready after {timeout_s:.0f} s")
-        time.sleep(0.2)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """SIGTERM the embedded service's process group (it and its workers),
-    SIGKILL after 10 s."""
-    if proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=5)
-    except ProcessLookupError:
-        pass
+        serve_process.wait_healthy(base, timeout_s, interval_s=0.2)
+    except serve_process.ServeNotReady as e:
+        raise DemoError(str(e).strip()) from None
 
 
 def _wait_forever() -> None:

@@ -1,0 +1,5 @@
+"""What the tests share for running the service: real `calsvc serve` and
+`calsvc worker` processes (:mod:`tests.support.servers`), an in-process
+``TestClient(create_app(settings))`` for request-shape tests
+(:mod:`tests.support.inprocess`) and the HTTP helpers both use
+(:mod:`tests.support.http`)."""
