@@ -32,6 +32,7 @@ def collect_garbage(conn: sqlite3.Connection, blobs: BlobStore, *, older_than_se
                             "(SELECT sha256 FROM job_inputs UNION SELECT sha256 FROM result_models"
                             " UNION SELECT report_sha256 FROM results WHERE report_sha256 IS NOT NULL"
                             " UNION SELECT corners_sha256 FROM results WHERE corners_sha256 IS NOT NULL"
+                            " UNION SELECT report_inputs_sha256 FROM results WHERE report_inputs_sha256 IS NOT NULL"
                             " UNION SELECT sha256 FROM capture_frames)",
                             (cutoff,)).rowcount
     files = nbytes = 0

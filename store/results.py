@@ -28,6 +28,7 @@ class ResultSet:
     report_sha256: str | None = None
     report_error: str | None = None
     corners_sha256: str | None = None
+    report_inputs_sha256: str | None = None  # the figures the report is rendered from on its first request
     sections: list[tuple[str, str]] = field(default_factory=list)  # (name, html)
 
 
@@ -41,6 +42,7 @@ class StoredResult:
     corners_sha256: str | None
     models: dict[int, str]
     created_at: float
+    report_inputs_sha256: str | None = None
 
 
 def mark_succeeded(conn: sqlite3.Connection, claim: Claim, result: ResultSet, now: float) -> bool:
@@ -64,10 +66,10 @@ def replace_result_set(conn: sqlite3.Connection, claim: Claim, result: ResultSet
     (document, models, report sections), replacing any earlier one."""
     conn.execute("DELETE FROM results WHERE job_id = ?", (claim.job_id,))  # cascades to result_models
     conn.execute(
-        "INSERT INTO results (job_id, attempt, document, report_sha256, report_error, corners_sha256, created_at)"
-        " VALUES (?, ?, ?, ?, ?, ?, ?)",
+        "INSERT INTO results (job_id, attempt, document, report_sha256, report_error, corners_sha256,"
+        " report_inputs_sha256, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
         (claim.job_id, claim.attempt, json.dumps(result.document), result.report_sha256,
-         result.report_error, result.corners_sha256, now))
+         result.report_error, result.corners_sha256, result.report_inputs_sha256, now))
     for cam, sha in sorted(result.models.items()):
         conn.execute("INSERT INTO result_models (job_id, camera, sha256) VALUES (?, ?, ?)", (claim.job_id, cam, sha))
     for pos, (name, html) in enumerate(result.sections):
@@ -95,7 +97,23 @@ def get_result(conn: sqlite3.Connection, job_id: str) -> StoredResult | None:
         "SELECT camera, sha256 FROM result_models WHERE job_id = ? ORDER BY camera", (job_id,))}
     return StoredResult(job_id=row["job_id"], attempt=row["attempt"], document=json.loads(row["document"]),
                         report_sha256=row["report_sha256"], report_error=row["report_error"],
-                        corners_sha256=row["corners_sha256"], models=models, created_at=row["created_at"])
+                        corners_sha256=row["corners_sha256"], models=models, created_at=row["created_at"],
+                        report_inputs_sha256=row["report_inputs_sha256"])
+
+
+def cache_report(conn: sqlite3.Connection, job_id: str, attempt: int, *, sha256: str | None, size_bytes: int = 0,
+                 error: str | None = None, now: float | None = None) -> bool:
+    """Record the report rendered on its first request (its blob already on
+    disk), or why it could not be rendered, on the result of ``attempt``.
+    False when that result was replaced meanwhile (a newer attempt)."""
+    now = time.time() if now is None else now
+    with write_tx(conn):
+        if sha256 is not None:
+            conn.execute("INSERT INTO blobs (sha256, size_bytes, created_at) VALUES (?, ?, ?)"
+                         " ON CONFLICT (sha256) DO NOTHING", (sha256, size_bytes, now))
+        cur = conn.execute("UPDATE results SET report_sha256 = ?, report_error = ? WHERE job_id = ? AND attempt = ?",
+                           (sha256, error, job_id, attempt))
+    return cur.rowcount == 1
 
 
 def count_results(conn: sqlite3.Connection, job_id: str) -> int:
@@ -122,6 +140,7 @@ def referenced_blobs(conn: sqlite3.Connection) -> set[str]:
         "SELECT sha256 FROM job_inputs UNION SELECT sha256 FROM result_models"
         " UNION SELECT report_sha256 FROM results WHERE report_sha256 IS NOT NULL"
         " UNION SELECT corners_sha256 FROM results WHERE corners_sha256 IS NOT NULL"
+        " UNION SELECT report_inputs_sha256 FROM results WHERE report_inputs_sha256 IS NOT NULL"
         " UNION SELECT sha256 FROM capture_frames").fetchall()
     return {r[0] for r in rows}
 

@@ -1,6 +1,8 @@
 """Turning a PipelineResult into stored files: model text per camera, the
-corners as corners.vnl, the HTML report (a report that fails to render is
-recorded with its reason and never fails the job)."""
+corners as corners.vnl, the figures the report is rendered from on its
+first request (or, when they cannot be packed, the HTML report itself; a
+report that fails to render is recorded with its reason and never fails
+the job)."""
 from __future__ import annotations
 
 import io
@@ -45,6 +47,18 @@ def render_report_html(result: PipelineResult, images: dict[tuple[int, str], byt
     except Exception as e:  # the calibration is still good without its report
         log.exception("report rendering failed")
         return None, f"report rendering failed: {type(e).__name__}: {e}"
+
+
+def report_inputs_bytes(result: PipelineResult) -> bytes | None:
+    """The report's figures packed (report.inputs), or None when the result
+    holds something the pack cannot (the caller renders the report now)."""
+    from report.inputs import pack_report_inputs
+
+    try:
+        return pack_report_inputs(result)
+    except TypeError:
+        log.warning("report figures not packable; rendering the report in the job", exc_info=True)
+        return None
 
 
 def jsonable(doc: Any) -> Any:

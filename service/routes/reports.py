@@ -1,4 +1,5 @@
-"""/reports/{id}: the stored HTML report plus its extra sections."""
+"""/reports/{id}: the HTML report (rendered on the first request and then
+kept, service.report_cache) plus its extra sections."""
 from __future__ import annotations
 
 import re
@@ -10,6 +11,7 @@ from fastapi.responses import HTMLResponse
 from service.auth import principal_of, visible_job
 from service.deps import BlobsDep, ConnDep, SettingsDep
 from service.errors import ApiError, ErrorResponse, not_found
+from service.report_cache import ReportUnavailable, report_html
 from service.report_links import report_secret, verify_report_token
 from store.jobs import get_job
 from store.results import get_result, report_sections
@@ -44,10 +46,11 @@ def get_report(job_id: str, request: Request, conn: ConnDep, blobs: BlobsDep, se
                            {"status": job.status, "error_code": job.error_code})
         raise ApiError(404, "report_not_ready", f"calibration {job_id!r} is {job.status}; "
                        "its report appears when it succeeds", {"status": job.status})
-    if result.report_sha256 is None:
-        raise ApiError(404, "report_unavailable", f"no report for calibration {job_id!r}: "
-                       f"{result.report_error or 'not rendered'}", {"status": job.status})
-    html = blobs.read_verified(result.report_sha256).decode()
+    try:
+        html = report_html(conn, blobs, result)
+    except ReportUnavailable as e:
+        raise ApiError(404, "report_unavailable", f"no report for calibration {job_id!r}: {e}",
+                       {"status": job.status}) from None
     extra = "".join(h for _, h in report_sections(conn, job_id))
     if extra:
         ends = list(_BODY_END.finditer(html))

@@ -1,6 +1,6 @@
 """The import arrows of my packages point one way: store -> nothing of ours;
-worker -> calib, store; service -> calib, store (only the CLI, the
-composition root, starts workers)."""
+worker -> calib, store, report; service -> calib, store, report (only
+the CLI, the composition root, starts workers)."""
 from __future__ import annotations
 
 import ast
@@ -13,7 +13,7 @@ OURS = {"calib", "store", "worker", "service", "report"}
 ALLOWED = {
     "store": set(),
     "worker": {"calib", "store", "report"},  # report.render is loaded by name at job end
-    "service": {"calib", "store"},
+    "service": {"calib", "store", "report"},  # the report is rendered on its first request (service.report_cache)
 }
 # the console-script entry points compose everything (cli_* are the CLI subcommands)
 COMPOSITION_ROOT = {REPO / "service" / n for n in ("cli.py", "cli_calibrate.py", "cli_demo.py", "cli_stereo_errors.py")}

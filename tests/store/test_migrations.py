@@ -23,7 +23,7 @@ DECLARED = {
     "job_inputs": ["job_id", "camera", "idx", "kind", "name", "sha256", "size_bytes", "width", "height"],
     "job_progress": ["id", "job_id", "attempt", "stage", "done", "total", "at"],
     "results": ["job_id", "attempt", "document", "report_sha256", "report_error", "corners_sha256",
-                "created_at"],
+                "created_at", "report_inputs_sha256"],
     "result_models": ["job_id", "camera", "sha256"],
     "report_sections": ["id", "job_id", "name", "position", "html", "created_at"],
     "workers": ["id", "pid", "host", "started_at", "heartbeat_at", "current_job", "stopped_at"],

@@ -23,7 +23,7 @@ from store.blobs import BlobStore
 from store.followups import FollowupInfo, followup_info
 from store.jobs import Claim, Job, JobInput, fail_job, get_job, set_progress
 from store.results import ResultSet, StoredResult, get_result
-from worker.artifacts import corners_vnl_text, jsonable, model_text, render_report_html
+from worker.artifacts import corners_vnl_text, jsonable, model_text, render_report_html, report_inputs_bytes
 
 log = logging.getLogger(__name__)
 
@@ -122,16 +122,25 @@ def put_text(blobs: BlobStore, sizes: dict[str, int], text: str) -> str:
 
 
 def store_artifacts(blobs: BlobStore, result: PipelineResult, images: list[list[ImageInput]]) -> ResultSet:
-    """Write the model files, corners and report of a calibration as blobs
-    (idempotent: content-addressed) and return the ResultSet that records them."""
+    """Write the model files, corners and the report's figures of a
+    calibration as blobs (idempotent: content-addressed) and return the
+    ResultSet that records them. The HTML report is rendered on its first
+    request from those figures and the job's input images (report.inputs);
+    only figures that cannot be packed make the job render it now."""
     sizes: dict[str, int] = {}
     models = {i: put_text(blobs, sizes, model_text(cam.model)) for i, cam in enumerate(result.cameras)}
     corners = corners_vnl_text(result)
-    image_bytes = {(ci, im.name): im.data for ci, cam in enumerate(images) for im in cam if im.data}
-    html, report_error = render_report_html(result, image_bytes)
+    packed = report_inputs_bytes(result)
+    html, report_error, inputs_sha = None, None, None
+    if packed is not None:
+        inputs_sha = blobs.put_bytes(packed)
+        sizes[inputs_sha] = len(packed)
+    else:
+        image_bytes = {(ci, im.name): im.data for ci, cam in enumerate(images) for im in cam if im.data}
+        html, report_error = render_report_html(result, image_bytes)
     return ResultSet(document=jsonable(result.document), models=models, blob_sizes=sizes,
                      report_sha256=put_text(blobs, sizes, html) if html is not None else None,
-                     report_error=report_error,
+                     report_error=report_error, report_inputs_sha256=inputs_sha,
                      corners_sha256=put_text(blobs, sizes, corners) if corners is not None else None)
 
 
