@@ -3,9 +3,11 @@
 This is the single entry point the CLI (``calsvc calibrate``) and the worker
 call, so both print/store the same document.
 
-Result document (the public contract; add keys, never rename):
+Result document (the public contract; add keys, never rename). Its types
+are calib.result_document.ResultDocument, its schema docs/result_schema.md:
 
-    {"cameras": [{"lensmodel": str, "intrinsics": [fx, fy, cx, cy, ...],
+    {"schema_version": "MAJOR.MINOR",
+     "cameras": [{"lensmodel": str, "intrinsics": [fx, fy, cx, cy, ...],
                   "imagersize": [w, h], "rms_px": float,
                   "per_image_rms_px": {name: float}, "outliers": int,
                   "images_used": [name], "images_rejected": [{"image", "reason"}],
@@ -36,6 +38,7 @@ from calib.boards import BoardSpec
 from calib.config import AUTO_LENSMODEL, OPENCV_FISHEYE, CalibrationConfig
 from calib.errors import ConfigError, TooFewViewsError
 from calib.mono import MIN_VIEWS, solve_mono
+from calib.result_document import SCHEMA_VERSION
 from calib.roi import check_roi_fits
 from calib.types import CameraSolution, ImageInput, ProgressFn, ViewObservation, no_progress
 
@@ -185,6 +188,7 @@ def run_pipeline_from_observations(
     extras.update(quality_extras)
     progress("quality", 1, 1)
     document = {
+        "schema_version": SCHEMA_VERSION,
         "cameras": [cam_doc],
         "config": config.model_dump(mode="json"),
         "profile": config.profile_ref(),
@@ -320,6 +324,7 @@ def _run_stereo(
         progress("quality", i + 1, len(cams))
     extras["cameras"] = per_cam_extras
     document = {
+        "schema_version": SCHEMA_VERSION,
         "cameras": cam_docs,
         "stereo": stereo_doc,
         "config": config.model_dump(mode="json"),

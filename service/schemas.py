@@ -3,7 +3,9 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, SerializationInfo, SerializerFunctionWrapHandler, field_serializer
+
+from calib.result_document import ResultDocument
 
 Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
@@ -51,8 +53,18 @@ class Job(BaseModel):
     images: list[int] = Field(description="number of uploaded images per camera")
     config: dict[str, Any]
     error: JobError | None = None
-    result: dict[str, Any] | None = Field(None, description="the result document, once succeeded")
+    result: ResultDocument | dict[str, Any] | None = Field(
+        None, description="the result document, once succeeded: a ResultDocument (docs/result_schema.md) for "
+        "calibrations and re-runs; the stereo error model and self-calibration documents of those kinds")
     links: Links
+
+    @field_serializer("result", mode="wrap")
+    def _result_as_stored(self, v: Any, handler: SerializerFunctionWrapHandler, info: SerializationInfo,
+                          ) -> ResultDocument | dict[str, Any] | None:
+        # the document as the job stored it: no keys added for unset optional fields
+        if isinstance(v, ResultDocument):
+            return v.model_dump(mode="json", by_alias=True, exclude_unset=True)
+        return handler(v)
 
 
 class JobSummary(BaseModel):
