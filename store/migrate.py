@@ -9,7 +9,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
+# package data (store/migrations links to the checkout's migrations/; a wheel holds the files)
+MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+
+
 # Python steps run right after a migration's SQL, in its transaction, keyed
 # by the migration's name (not its number, which may change at merge)
 def _backfill_fleet(conn: sqlite3.Connection) -> None:
@@ -32,6 +35,8 @@ class Migration:
 def list_migrations(directory: Path = MIGRATIONS_DIR) -> list[Migration]:
     """The migration files of ``directory``, by version. Raises ValueError on
     a duplicate version or a gap (0001, 0002, ... must be contiguous)."""
+    if not directory.is_dir():  # an install without its package data must not look like "nothing to do"
+        raise FileNotFoundError(f"migrations directory {directory} not found")
     found: list[Migration] = []
     for p in sorted(directory.glob("*.sql")):
         m = _NAME.match(p.name)

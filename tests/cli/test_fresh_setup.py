@@ -21,8 +21,10 @@ def _copy_checkout(dest: Path) -> None:
                            capture_output=True, check=True).stdout.split(b"\0")
     for f in filter(None, files):
         src = REPO / os.fsdecode(f)
-        if src.is_file():
-            (dest / os.fsdecode(f)).parent.mkdir(parents=True, exist_ok=True)
+        (dest / os.fsdecode(f)).parent.mkdir(parents=True, exist_ok=True)
+        if src.is_symlink():  # e.g. store/migrations -> ../migrations: a link, as git checks it out
+            (dest / os.fsdecode(f)).symlink_to(os.readlink(src))
+        elif src.is_file():
             shutil.copy2(src, dest / os.fsdecode(f))
 
 
