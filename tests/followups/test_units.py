@@ -10,7 +10,7 @@ from calib.boards import parse_board
 from calib.config import CalibrationConfig
 from calib.io.corners_vnl import write_corners_vnl
 from calib.types import ViewObservation
-from report.sections_followup import config_changes
+from report.sections.derived import config_changes
 from service.errors import ApiError
 from service.followup_submit import parse_correspondences
 from service.job_config import merge_config

@@ -17,7 +17,7 @@ from calib.config import CalibrationConfig
 from calib.io.corners_vnl import vnl_name
 from calib.pipeline import run_pipeline, run_pipeline_from_observations
 from calib.types import ViewObservation
-from report.sections_followup import config_changes, projection_diff_map, rerun_link_section, rerun_section
+from report.sections.derived import config_changes, projection_diff_map, rerun_link_section, rerun_section
 from store.blobs import BlobStore
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
 from store.jobs import Claim, JobInput, job_inputs

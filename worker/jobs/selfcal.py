@@ -13,7 +13,7 @@ from calib.errors import ConfigError
 from calib.selfcal.rig import DEFAULT_OPTIONS as SELFCAL_OPTIONS
 from calib.selfcal.rig import rectify_rig, selfcal_rig
 from calib.stereo.rig import stereo_summary
-from report.sections_followup import selfcal_section, standalone_page
+from report.sections.derived import selfcal_section, standalone_page
 from store.blobs import BlobStore
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
 from store.jobs import Claim, job_inputs

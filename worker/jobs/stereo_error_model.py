@@ -9,7 +9,7 @@ from typing import Any
 
 from calib.config import CalibrationConfig
 from calib.stereo_errors.model import build_error_model
-from report.sections_followup import standalone_page, stereo_errors_section
+from report.sections.derived import standalone_page, stereo_errors_section
 from store.blobs import BlobStore
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
 from store.jobs import Claim, job_inputs
