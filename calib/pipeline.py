@@ -20,7 +20,7 @@ are calib.result_document.ResultDocument, its schema docs/result_schema.md:
                                     "pass", "chosen", "reason", "attempts": [...]}]
                                   (calib.mono.reseed),
                   "lensmodel_choice": {...} (lensmodel "auto" only: calib.mono.lens_choice),
-                  "quality": {...} (issue 5)}],
+                  "quality": {...} (calib.quality)}],
      "stereo": {...} (stereo only), "subset": {...} (when searched),
      "config": {... effective config ...},
      "profile": {"name", "version"} | null (the acceptance profile the config was resolved from),

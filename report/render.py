@@ -5,8 +5,8 @@ into one HTML page with every picture embedded as a data URI (no external
 assets, no scripts: stations are often offline). Sections, in order:
 summary (verdict first; then a warning card listing the views the subset
 diagnosis flagged as not belonging with the others, and the views the search
-left out, with thumbnails (issue 7); per camera the key figures, the gates
-and a "Trust" block (issue 5: prediction surface with the MPE, projection
+left out, with thumbnails; per camera the key figures, the gates
+and a "Trust" block (prediction surface with the MPE, projection
 uncertainty at the working distance and at infinity, coverage map, next-view
 guidance)), stereo and subset search (when the document holds them), per
 camera (figures, maps, per-image table with dropped views marked), then any

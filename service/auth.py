@@ -1,4 +1,4 @@
-"""API-key authentication and station isolation (issue 8).
+"""API-key authentication and station isolation.
 
 Every route but ``/healthz`` (and the OpenAPI document / docs page, which
 hold no data) takes ``Authorization: Bearer TOKEN``. Keys are made with

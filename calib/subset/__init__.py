@@ -1,4 +1,4 @@
-"""Best image subset search (papers.md part B) and per-view diagnosis (issue 7).
+"""Best image subset search (papers.md part B) and per-view diagnosis (docs/subset_search.md).
 
 Entry point: ``calib.subset.best_subset.search_subset``.
 """

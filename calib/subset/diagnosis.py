@@ -1,4 +1,4 @@
-"""Per-view diagnosis (issue 7): which views do not belong with the others.
+"""Per-view diagnosis: which views do not belong with the others.
 
 For every view: its error under the final calibration, and under the
 calibration WITHOUT it (leave-one-out; for a view outside the chosen subset

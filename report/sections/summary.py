@@ -22,7 +22,7 @@ def flat_config(config: Mapping[str, Any]) -> list[tuple[str, str]]:
 
 
 def flagged_views(sub: Any, cameras: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The summary's warning card (issue 7): views the subset diagnosis
+    """The summary's warning card: views the subset diagnosis
     flagged as not belonging with the others (first) and views the search
     left out, each with its reason, errors and thumbnail(s); None when the
     subset search dropped and flagged nothing. Also marks those views in

@@ -31,7 +31,7 @@ _TRUST_DPI = 90
 def trust_context(q: Mapping[str, Any], cx: Mapping[str, Any], imagersize: tuple[int, int],
                    corners: np.ndarray, lensmodel: str, intrinsics: np.ndarray,
                    board: str | None) -> dict[str, Any] | None:
-    """The summary's per-camera "Trust" block (issue 5) from the quality
+    """The summary's per-camera "Trust" block from the quality
     document ``q`` and calib.quality's grids in ``cx``: prediction surface
     with the MPE, uncertainty at the working distance and at infinity,
     coverage map, next-view guidance. Each figure is left out, with a

@@ -1,9 +1,9 @@
 """Follow-up jobs: jobs that start from a stored calibration:
 
 - ``POST /api/v1/calibrations/{id}/rerun`` (JSON ``{"config": {partial}}``):
-  re-solve the stored images/corners with changed options (issue 9);
-- ``POST|GET /api/v1/calibrations/{id}/stereo-error-model`` (issue 6);
-- ``POST /api/v1/calibrations/{id}/selfcal`` (issue 5): the result is a new
+  re-solve the stored images/corners with changed options;
+- ``POST|GET /api/v1/calibrations/{id}/stereo-error-model``;
+- ``POST /api/v1/calibrations/{id}/selfcal``: the result is a new
   calibration version of the rig;
 - ``GET /api/v1/calibrations/{id}/followups`` (also at the older
   ``.../derived``): a job's parent, follow-up jobs and rig versions.

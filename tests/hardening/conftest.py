@@ -1,4 +1,4 @@
-"""Hardening tests (issue 8) run real `calsvc` processes: `calsvc serve` on a
+"""Hardening tests run real `calsvc` processes: `calsvc serve` on a
 free port and temp data dir, keys made with `calsvc keys create`, workers as
 `calsvc worker` processes where a test must kill them itself (all started by
 tests/support/servers.py)."""
