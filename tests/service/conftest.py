@@ -9,13 +9,13 @@ from fastapi.testclient import TestClient
 
 from tests.support.http import BOARD, assert_error_shape, image_files, left_images, submit, wait_done
 from tests.support.inprocess import app_client
-from tests.support.servers import SERVICE_ENV, Server, create_key, start_server, stop_server
+from tests.support.servers import CALSVC, REPO, SERVICE_ENV, Server, create_key, start_server, stop_server
 
 MAX_UPLOAD = int(SERVICE_ENV["CALSVC_MAX_UPLOAD_BYTES"])
 MAX_FILE = int(SERVICE_ENV["CALSVC_MAX_FILE_BYTES"])
 MAX_FILES = int(SERVICE_ENV["CALSVC_MAX_FILES"])
 
-__all__ = ["BOARD", "MAX_FILE", "MAX_FILES", "MAX_UPLOAD", "Server", "assert_error_shape", "create_key",
+__all__ = ["BOARD", "CALSVC", "MAX_FILE", "MAX_FILES", "MAX_UPLOAD", "REPO", "Server", "assert_error_shape", "create_key",
            "image_files", "left_images", "start_server", "stop_server", "submit", "wait_done"]
 
 
