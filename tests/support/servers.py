@@ -37,7 +37,10 @@ class Server:
         return self.keys.get("admin")
 
     def client(self, role: str | None = "admin", **kw) -> httpx.Client:
-        """An httpx client sending the key of ``role`` (None: no key)."""
+        """An httpx client sending the key of ``role`` (None: no key). Passing
+        ``headers=`` without a role sends those headers only (``{}``: no key)."""
+        if "headers" in kw and role == "admin":
+            role = None
         headers = kw.pop("headers", {})
         if role is not None and role in self.keys:
             headers = {"Authorization": f"Bearer {self.keys[role]}", **headers}
