@@ -5,13 +5,14 @@ docs/result_schema.md, "Report").
 The pack is a NumPy ``.npz`` (no pickle): member ``tree`` holds the
 PipelineResult as JSON in which arrays are references ``{"__nd__": "aK"}``
 to the members ``aK``, mrcal camera models are their fields at full
-precision (optimization inputs included) and the calib dataclasses are tagged with
+precision (optimization inputs included) and calib's dataclasses are tagged with
 their type. Anything else raises TypeError: the caller then renders the
 report at once instead.
 """
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import io
 import json
 from typing import Any
@@ -19,10 +20,8 @@ from typing import Any
 import numpy as np
 
 from calib.pipeline import PipelineResult
-from calib.types import CameraSolution, ViewObservation
 
 FORMAT_VERSION = 1
-_DATACLASSES: dict[str, type] = {"CameraSolution": CameraSolution, "ViewObservation": ViewObservation}
 
 
 def pack_report_inputs(result: PipelineResult) -> bytes:
@@ -67,12 +66,28 @@ def _enc(v: Any, arrays: dict[str, np.ndarray]) -> Any:
         return [_enc(x, arrays) for x in v]
     if isinstance(v, tuple):
         return {"__tuple__": [_enc(x, arrays) for x in v]}
+    if isinstance(v, slice):
+        return {"__slice__": [_enc(v.start, arrays), _enc(v.stop, arrays), _enc(v.step, arrays)]}
     name = type(v).__name__
-    if dataclasses.is_dataclass(v) and _DATACLASSES.get(name) is type(v):
-        return {"__dc__": name, "fields": {f.name: _enc(getattr(v, f.name), arrays) for f in dataclasses.fields(v)}}
+    if dataclasses.is_dataclass(v) and type(v).__module__.split(".")[0] == "calib":  # our plain data only
+        return {"__dc__": f"{type(v).__module__}:{type(v).__qualname__}",
+                "fields": {f.name: _enc(getattr(v, f.name), arrays) for f in dataclasses.fields(v) if f.init}}
     if name == "cameramodel" and type(v).__module__.startswith("mrcal"):
         return {"__cameramodel__": _enc(_model_fields(v), arrays)}
     raise TypeError(f"cannot pack a {type(v).__module__}.{name} for the report")
+
+
+def _dataclass(ref: str) -> Any:
+    """The calib dataclass named ``module:qualname`` (nothing else is loaded)."""
+    module, _, qualname = ref.partition(":")
+    if module.split(".")[0] != "calib":
+        raise ValueError(f"not a calib dataclass: {ref!r}")
+    cls: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        cls = getattr(cls, part)
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+        raise ValueError(f"not a dataclass: {ref!r}")
+    return cls
 
 
 def _model_fields(m: Any) -> dict[str, Any]:
@@ -97,8 +112,10 @@ def _dec(v: Any, arrays: dict[str, np.ndarray]) -> Any:
         return {_dec(k, arrays): _dec(x, arrays) for k, x in v["__items__"]}
     if "__tuple__" in v:
         return tuple(_dec(x, arrays) for x in v["__tuple__"])
+    if "__slice__" in v:
+        return slice(*(_dec(x, arrays) for x in v["__slice__"]))
     if "__dc__" in v:
-        return _DATACLASSES[v["__dc__"]](**{k: _dec(x, arrays) for k, x in v["fields"].items()})
+        return _dataclass(v["__dc__"])(**{k: _dec(x, arrays) for k, x in v["fields"].items()})
     if "__cameramodel__" in v:
         import mrcal
 
