@@ -16,7 +16,7 @@ from calib.config import CalibrationConfig
 from calib.io.corners_vnl import vnl_name
 from calib.pipeline import run_pipeline, run_pipeline_from_observations
 from calib.types import ViewObservation
-from report.sections_followup import config_changes, projection_diff_map, rerun_link_section, rerun_section
+from report.sections.derived import config_changes, projection_diff_map, rerun_link_section, rerun_section
 from store.blobs import BlobStore
 from store.db import Conn
 from store.followups import FollowupCompletion, FollowupInfo, complete_followup_job
