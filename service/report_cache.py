@@ -5,11 +5,11 @@ kept as a blob so later requests read it back (docs/result_schema.md,
 from __future__ import annotations
 
 import logging
-import sqlite3
 import threading
 import time
 
 from store.blobs import BlobStore
+from store.db import Conn
 from store.jobs import job_inputs
 from store.results import StoredResult, cache_report, get_result
 
@@ -23,7 +23,7 @@ class ReportUnavailable(Exception):
     """The job has no report and none can be rendered (the reason)."""
 
 
-def report_html(conn: sqlite3.Connection, blobs: BlobStore, result: StoredResult) -> str:
+def report_html(conn: Conn, blobs: BlobStore, result: StoredResult) -> str:
     """The report page of ``result``'s job: the cached one, or rendered now
     (one render per job at a time in this process; a concurrent request
     waits and reads the cached page). ReportUnavailable with the reason."""
@@ -40,7 +40,7 @@ def report_html(conn: sqlite3.Connection, blobs: BlobStore, result: StoredResult
         return _render_and_cache(conn, blobs, fresh or result)
 
 
-def _render_and_cache(conn: sqlite3.Connection, blobs: BlobStore, result: StoredResult) -> str:
+def _render_and_cache(conn: Conn, blobs: BlobStore, result: StoredResult) -> str:
     from report.inputs import unpack_report_inputs
     from report.render import render_report
 

@@ -100,7 +100,7 @@ def get_result(conn: Conn, job_id: str) -> StoredResult | None:
                         report_inputs_sha256=row["report_inputs_sha256"])
 
 
-def cache_report(conn: sqlite3.Connection, job_id: str, attempt: int, *, sha256: str | None, size_bytes: int = 0,
+def cache_report(conn: Conn, job_id: str, attempt: int, *, sha256: str | None, size_bytes: int = 0,
                  error: str | None = None, now: float | None = None) -> bool:
     """Record the report rendered on its first request (its blob already on
     disk), or why it could not be rendered, on the result of ``attempt``.
