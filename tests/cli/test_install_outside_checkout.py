@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import sqlite3
 import subprocess
 import sys
 import urllib.request
@@ -16,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from service.serve_process import free_port, stop_process, wait_healthy
+from store.db import connect_data_dir
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -59,7 +59,7 @@ def test_install_outside_checkout_then_migrate_serve_demo(tmp_path: Path) -> Non
     data = work / "data"
     r = subprocess.run([str(calsvc), "migrate", "--data-dir", str(data)], cwd=work, **run)
     assert r.returncode == 0, r.stderr[-2000:]
-    conn = sqlite3.connect(data / "calsvc.sqlite3")
+    conn = connect_data_dir(data)
     versions = [v for (v,) in conn.execute("SELECT version FROM schema_migrations ORDER BY version")]
     conn.close()
     assert versions == list(range(1, len(list((REPO / "migrations").glob("*.sql"))) + 1))

@@ -4,14 +4,14 @@ renders the page and keeps it as a blob (results.report_sha256), later
 GETs serve that blob."""
 from __future__ import annotations
 
-import sqlite3
+from typing import Any
 
+from store.db import connect_data_dir
 from tests.service.conftest import Server, image_files, left_images, submit, wait_done
 
 
-def _row(server: Server, job_id: str) -> sqlite3.Row:
-    conn = sqlite3.connect(server.data_dir / "calsvc.sqlite3")
-    conn.row_factory = sqlite3.Row
+def _row(server: Server, job_id: str) -> Any:
+    conn = connect_data_dir(server.data_dir)
     try:
         return conn.execute("SELECT report_sha256, report_error, report_inputs_sha256 FROM results"
                             " WHERE job_id = ?", (job_id,)).fetchone()
