@@ -238,7 +238,7 @@ def _run(settings: Settings, principal: Principal, upload: Upload) -> tuple[str,
                 check_images(cams)
         except ApiError as e:
             raise ApiError(e.status, e.code, f"folder {serial!r}: {e.message}", e.detail) from None
-    conn: Conn = connect(settings.db_file)
+    conn: Conn = connect(settings.db_url)
     blobs = BlobStore(settings.blob_dir)
     try:
         batch_id = create_batch(conn, "archive", None if principal.all_stations else principal.station,

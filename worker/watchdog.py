@@ -41,9 +41,9 @@ class JobStopped(BaseException):
 class Watchdog:
     """Context manager around one job run in the main thread."""
 
-    def __init__(self, db_file: str, claim: Claim, max_run_seconds: float, grace_seconds: float,
+    def __init__(self, db_url: str, claim: Claim, max_run_seconds: float, grace_seconds: float,
                  check_seconds: float = CHECK_SECONDS) -> None:
-        self.db_file, self.claim = db_file, claim
+        self.db_url, self.claim = db_url, claim
         self.max_run_seconds, self.grace_seconds, self.check_seconds = max_run_seconds, grace_seconds, check_seconds
         self.reason: str | None = None
         self._done = threading.Event()
@@ -70,7 +70,7 @@ class Watchdog:
             raise JobStopped(self.reason)
 
     def _run(self) -> None:
-        conn = connect(self.db_file)
+        conn = connect(self.db_url)
         try:
             while not self._done.wait(self.check_seconds):
                 try:

@@ -44,7 +44,7 @@ class Refused(Exception):
 
 
 def _conn(request: Request) -> Conn:
-    return connect(request.app.state.settings.db_file)
+    return connect(request.app.state.settings.db_url)
 
 
 def _render(name: str, principal: Principal | None, status: int = 200, **ctx: Any) -> HTMLResponse:

@@ -59,7 +59,7 @@ async def create_batch_route(request: Request, settings: SettingsDep, principal:
         since, until = time_param("filter.since", body.filter.since), time_param("filter.until", body.filter.until)
 
         def _run() -> tuple[str, int]:
-            conn = connect(settings.db_file)
+            conn = connect(settings.db_url)
             try:
                 return start_rerun_batch(conn, principal, body, max_attempts=settings.max_attempts,
                                          since=since, until=until)

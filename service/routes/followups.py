@@ -60,7 +60,7 @@ async def rerun(job_id: str, request: Request, settings: SettingsDep, principal:
         raise RequestValidationError(e.errors(include_url=False)) from None
 
     def work() -> str:
-        conn = connect(settings.db_file)
+        conn = connect(settings.db_url)
         try:
             parent = visible_job(conn, job_id, principal)
             return submit_rerun(conn, parent, body.config, max_attempts=settings.max_attempts)

@@ -126,7 +126,7 @@ def read(session_id: str, conn: ConnDep, settings: SettingsDep, principal: ReadK
              summary="One frame: 'image' (mono) or 'cam0' + 'cam1' (stereo); answers its fate and the state")
 async def add_frame(session_id: str, request: Request, settings: SettingsDep, blobs: BlobsDep,
                     principal: SubmitKey) -> dict:
-    conn = connect(settings.db_file)
+    conn = connect(settings.db_url)
     try:
         row = await run_in_threadpool(_visible, conn, session_id, principal, settings)
     finally:
@@ -168,7 +168,7 @@ def _process_frame(settings: Settings, blobs: BlobStore, reg: SessionRegistry, s
             grays.append(decode_gray(f.tmp_path.read_bytes(), f.name))
         except ImageError as e:
             raise ApiError(422, "invalid_image", e.message, {"image": f.name, "camera": ci}) from None
-    conn = connect(settings.db_file)
+    conn = connect(settings.db_url)
     try:
         with reg.lock(session_id):
             row = get_session(conn, session_id)
@@ -277,7 +277,7 @@ async def events(session_id: str, request: Request, settings: SettingsDep, princ
                  last_event_id: Annotated[str | None, Header(max_length=40)] = None) -> StreamingResponse:
     """``state`` events (the session view; id = the session's version) and a
     final ``end`` event once it is finished, abandoned or expired."""
-    conn = connect(settings.db_file)
+    conn = connect(settings.db_url)
     try:
         await run_in_threadpool(_visible, conn, session_id, principal, settings)
     except BaseException:
