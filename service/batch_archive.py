@@ -41,7 +41,7 @@ from service.errors import ApiError
 from service.settings import Settings
 from service.submit import camera_file_lists, check_images, parse_config, submit
 from service.upload import Upload, UploadedFile, receive_multipart, safe_name
-from store import connect
+from store import blob_dir, connect
 from store.batches import add_batch_jobs, create_batch
 from store.blobs import BlobStore
 from store.db import Conn
@@ -239,7 +239,7 @@ def _run(settings: Settings, principal: Principal, upload: Upload) -> tuple[str,
         except ApiError as e:
             raise ApiError(e.status, e.code, f"folder {serial!r}: {e.message}", e.detail) from None
     conn: Conn = connect(settings.db_url)
-    blobs = BlobStore(settings.blob_dir)
+    blobs = BlobStore(blob_dir(settings.data_dir))
     try:
         batch_id = create_batch(conn, "archive", None if principal.all_stations else principal.station,
                                 {"archive": archives[0].name, "config": base, "folders": sorted(uploads)})

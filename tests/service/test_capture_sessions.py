@@ -222,7 +222,8 @@ def test_operator_page_in_headless_chromium(server: Server, datasets: Path, arti
     if chromium_binary() is None:
         pytest.fail("headless Chromium is needed: apt-get install -y chromium")
     with server.client() as c:
-        sid = new_session(c)["id"]
+        # a gate 4 views cannot meet: the page must still be asking for the next pose
+        sid = new_session(c, {**CONFIG, "gates": {"mpe_px": 0.01}})["id"]
         for p in left_images(datasets)[:4]:
             assert frame(c, sid, p).json()["accepted"] is True
         state = c.get(f"/api/v1/sessions/{sid}").json()["state"]
