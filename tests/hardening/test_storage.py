@@ -80,10 +80,11 @@ CASES = [("model", "digit", "/api/v1/calibrations/{id}/model/0"),
 @pytest.mark.parametrize("column,how,route", CASES, ids=[f"{c}-{h}" for c, h, _ in CASES])
 def test_damaged_blob_is_500_blob_corrupt(keyed_server: Server, done_job: dict, column: str, how: str,
                                           route: str) -> None:
-    path = _blob(keyed_server, done_job["id"], column)
     url = route.format(id=done_job["id"])
     with keyed_server.client("a") as c:
-        assert c.get(url).status_code == 200  # verified once while intact
+        # verified once while intact (and a report exists as a blob only after its first GET)
+        assert c.get(url).status_code == 200
+        path = _blob(keyed_server, done_job["id"], column)
         good = _damage(path, how)
         try:
             err = assert_error_shape(c.get(url), 500, "blob_corrupt")
