@@ -207,24 +207,8 @@ def fleet_rows(conn: Conn, *, station: str | None = None, since: float | None = 
     filters (no order): the input of the group statistics; the identity of
     a row (job, camera, serial) is looked up by its id for the few that
     need it (:func:`figure_ids`)."""
-    where: list[str] = []
-    args: list[Any] = []
-    for col, val in (("station", station), ("lensmodel", lensmodel)):
-        if val is not None:
-            where.append(f"{col} = ?")
-            args.append(val)
-    if imagersize is not None:
-        where += ["width = ?", "height = ?"]
-        args += list(imagersize)
-    if since is not None:
-        where.append("created_at >= ?")
-        args.append(since)
-    if until is not None:
-        where.append("created_at < ?")
-        args.append(until)
-    sql = f"SELECT {', '.join(FLEET_COLUMNS)} FROM camera_figures"
-    if where:
-        sql += " WHERE " + " AND ".join(where)
+    where, args = _window_filters(station, since, until, lensmodel, imagersize)
+    sql = f"SELECT {', '.join(FLEET_COLUMNS)} FROM camera_figures{where}"
     cur = conn.execute(sql, args)
     cur.row_factory = None  # plain tuples: ~3x faster than sqlite3.Row here
     return cur.fetchall()
