@@ -12,7 +12,7 @@ import time
 import httpx
 import pytest
 
-from store.db import connect_data_dir
+from store.db import connect_data_dir, write_tx
 from tests.hardening.conftest import (
     BOARD,
     Server,
@@ -113,9 +113,9 @@ def test_low_storage_is_507_and_stores_nothing(tmp_path, datasets) -> None:
         # a worker process that is gone is not counted, whatever its row says
         assert health["workers"] == 1
         conn = connect_data_dir(data)
-        conn.execute("INSERT INTO workers (id, pid, host, started_at, heartbeat_at) VALUES (?, ?, ?, ?, ?)",
-                     ("ghost", 2**22 + 12345, os.uname().nodename, time.time(), time.time()))
-        conn.commit()
+        with write_tx(conn):
+            conn.execute("INSERT INTO workers (id, pid, host, started_at, heartbeat_at) VALUES (?, ?, ?, ?, ?)",
+                         ("ghost", 2**22 + 12345, os.uname().nodename, time.time(), time.time()))
         conn.close()
         assert httpx.get(f"{srv.url}/healthz").json()["workers"] == 1
     finally:
