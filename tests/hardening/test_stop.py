@@ -116,11 +116,11 @@ def test_cancel_during_exhaustive_search_stops_the_cpu(stop_server_: Server, dat
 def test_max_run_seconds_fails_with_timeout_and_replaces_the_worker(stop_server_: Server, datasets) -> None:
     with stop_server_.client() as c:
         (before,) = _live_worker_pids(stop_server_)
-        r = submit(c, image_files(left_images(datasets)), {**LONG_SEARCH, "max_run_seconds": 3})
+        r = submit(c, image_files(left_images(datasets)), {**LONG_SEARCH, "max_run_seconds": 1})  # the whole job takes ~3 s idle
         assert r.status_code == 202, r.text
         job = wait_done(c, r.json()["id"], timeout=120)
         assert job["status"] == "failed" and job["error"]["code"] == "timeout", job
-        assert job["error"]["detail"]["max_run_seconds"] == 3
+        assert job["error"]["detail"]["max_run_seconds"] == 1
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and (_live_worker_pids(stop_server_) in ([], [before])):
             time.sleep(0.2)
