@@ -22,13 +22,13 @@ CALSVC = REPO / ".venv" / "bin" / "calsvc"
 LEASE_S = 2.0
 
 
-def _make_job(data_dir: Path, datasets: Path, n_images: int) -> str:
+def _make_job(data_dir: Path, datasets: Path, n_images: int, **config: object) -> str:
     conn, blobs = open_data_dir(data_dir)
     inputs = []
     for i, p in enumerate(sorted((datasets / "opencv_samples_stereo_9x6").glob("left*.jpg"))[:n_images]):
         data = p.read_bytes()
         inputs.append(NewInput(0, i, "image", p.name, blobs.put_bytes(data), len(data), 640, 480))
-    cfg = CalibrationConfig(board="chessboard:9x6:0.025").model_dump(mode="json")
+    cfg = CalibrationConfig(board="chessboard:9x6:0.025", **config).model_dump(mode="json")
     jid, _ = create_job(conn, NewJob(mode="mono", input_kind="images", config=cfg, inputs=inputs))
     conn.close()
     return jid
@@ -101,10 +101,12 @@ def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) 
 
 def test_sigterm_requeues_running_job(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
-    jid = _make_job(data, datasets, 8)
+    # an exhaustive subset search keeps the job running for seconds (an 8-image job can end before
+    # the signal lands on an idle machine)
+    jid = _make_job(data, datasets, 13, subset={"method": "exhaustive", "n_min": 3})
     p = _worker(data, tmp_path / "w.log")
     try:
-        _wait(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
+        _wait(lambda: _holder_pid(data, jid), 60, "the job to be running")
         t0 = time.monotonic()
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=20) == 0
