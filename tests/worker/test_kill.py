@@ -22,13 +22,19 @@ CALSVC = REPO / ".venv" / "bin" / "calsvc"
 LEASE_S = 2.0
 
 
-def _make_job(data_dir: Path, datasets: Path, n_images: int, **config: object) -> str:
+def _make_job(data_dir: Path, datasets: Path, n_images: int, *, slow: bool = False, **config: object) -> str:
+    """A queued mono job of ``n_images`` real images. ``slow``: 1280x960 wide-angle
+    images whose detection alone takes ~0.1-0.8 s each on one thread, so the job
+    is still running seconds after its first image is detected."""
     conn, blobs = open_data_dir(data_dir)
     inputs = []
-    for i, p in enumerate(sorted((datasets / "opencv_samples_stereo_9x6").glob("left*.jpg"))[:n_images]):
+    folder, pattern, board, (w, h) = (
+        ("udacity_gopro_wide_8x6", "GOPR*.jpg", "chessboard:8x6:0.025", (1280, 960)) if slow
+        else ("opencv_samples_stereo_9x6", "left*.jpg", "chessboard:9x6:0.025", (640, 480)))
+    for i, p in enumerate(sorted((datasets / folder).glob(pattern))[:n_images]):
         data = p.read_bytes()
-        inputs.append(NewInput(0, i, "image", p.name, blobs.put_bytes(data), len(data), 640, 480))
-    cfg = CalibrationConfig(board="chessboard:9x6:0.025", **config).model_dump(mode="json")
+        inputs.append(NewInput(0, i, "image", p.name, blobs.put_bytes(data), len(data), w, h))
+    cfg = CalibrationConfig(board=board, **config).model_dump(mode="json")
     jid, _ = create_job(conn, NewJob(mode="mono", input_kind="images", config=cfg, inputs=inputs))
     conn.close()
     return jid
@@ -101,9 +107,9 @@ def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) 
 
 def test_sigterm_requeues_running_job(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
-    # an exhaustive subset search keeps the job running for seconds (an 8-image job can end before
-    # the signal lands on an idle machine)
-    jid = _make_job(data, datasets, 13, subset={"method": "exhaustive", "n_min": 3})
+    # a job that runs for many seconds after its first detection (a small 640x480 job can end
+    # before the signal is handled on an idle machine: seen on CI)
+    jid = _make_job(data, datasets, 30, slow=True)
     p = _worker(data, tmp_path / "w.log")
     try:
         _wait(lambda: _holder_pid(data, jid), 60, "the job to be running")
