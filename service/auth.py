@@ -39,7 +39,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from service.deps import ConnDep, SettingsDep
 from service.errors import ApiError, not_found
 from store.db import Conn
-from store.jobs import Job, get_job
+from store.jobs import JobRecord, get_job
 from store.keys import ApiKey, lookup_token
 
 _WWW = {"WWW-Authenticate": 'Bearer realm="calsvc"'}
@@ -73,7 +73,7 @@ class Principal:
         """The station a query must be restricted to (None: every station)."""
         return None if self.all_stations else self.station
 
-    def can_see(self, job: Job) -> bool:
+    def can_see(self, job: JobRecord) -> bool:
         return self.all_stations or (self.station is not None and job.station == self.station)
 
     @property
@@ -165,7 +165,7 @@ SubmitKey = Annotated[Principal, Depends(require("submit"))]
 AdminKey = Annotated[Principal, Depends(require("admin"))]
 
 
-def visible_job(conn: Conn, job_id: str, principal: Principal) -> Job:
+def visible_job(conn: Conn, job_id: str, principal: Principal) -> JobRecord:
     """The job, if it exists and ``principal`` may see it; otherwise the same
     404 either way (no id enumeration across stations)."""
     job = get_job(conn, job_id)

@@ -20,7 +20,7 @@ from service.upload import Upload, UploadedFile, fsync_file
 from store.blobs import BlobStore
 from store.db import Conn
 from store.followups import NewFollowupJob, create_followup_job, job_kind
-from store.jobs import Job, NewInput, job_inputs
+from store.jobs import JobRecord, NewInput, job_inputs
 from store.results import get_result
 
 # selfcal correspondence tables larger than this are refused (413-like 422)
@@ -28,21 +28,21 @@ MAX_CORRESPONDENCES = 200_000
 PAIR_FIELDS = {"left", "right"}
 
 
-def _require_finished(parent: Job, *, succeeded: bool) -> None:
+def _require_finished(parent: JobRecord, *, succeeded: bool) -> None:
     if parent.status in ("queued", "running") or (succeeded and parent.status != "succeeded"):
         raise ApiError(409, "not_ready", f"calibration {parent.id!r} is {parent.status}; "
                        + ("it must have succeeded" if succeeded else "wait until it has finished"),
                        {"status": parent.status})
 
 
-def _require_kind(conn: Conn, parent: Job, kinds: tuple[str, ...], what: str) -> None:
+def _require_kind(conn: Conn, parent: JobRecord, kinds: tuple[str, ...], what: str) -> None:
     kind = (job_kind(conn, parent.id) or ("calibration", None))[0]
     if kind not in kinds:
         raise ApiError(422, "not_a_calibration", f"job {parent.id!r} is a {kind} job; {what} needs a "
                        f"{' or '.join(kinds)} job", {"kind": kind})
 
 
-def require_stereo_rig(conn: Conn, parent: Job) -> None:
+def require_stereo_rig(conn: Conn, parent: JobRecord) -> None:
     """422 ``not_a_calibration`` unless a calibration (or a selfcal version of
     one); 422 ``not_stereo`` for a mono calibration; 409 ``not_ready`` until
     it succeeded."""
@@ -56,7 +56,7 @@ def require_stereo_rig(conn: Conn, parent: Job) -> None:
         raise ApiError(409, "not_ready", f"calibration {parent.id!r} has no stored rig models")
 
 
-def submit_rerun(conn: Conn, parent: Job, change: dict[str, Any], *, max_attempts: int) -> str:
+def submit_rerun(conn: Conn, parent: JobRecord, change: dict[str, Any], *, max_attempts: int) -> str:
     """A re-run of ``parent`` with ``change`` merged over its config (its
     acceptance profile stays the parent's pinned version unless ``change``
     names one: service.job_config.apply_profile); it reuses the parent's
@@ -134,7 +134,7 @@ def uploaded_pairs(blobs: BlobStore, upload: Upload) -> list[NewInput]:
     return out
 
 
-def submit_error_model(conn: Conn, blobs: BlobStore, parent: Job, upload: Upload, *,
+def submit_error_model(conn: Conn, blobs: BlobStore, parent: JobRecord, upload: Upload, *,
                        max_attempts: int) -> str:
     from calib.stereo_errors.model import DEFAULT_OPTIONS
 
@@ -193,7 +193,7 @@ def _is_number(s: str) -> bool:
         return False
 
 
-def submit_selfcal(conn: Conn, blobs: BlobStore, parent: Job, upload: Upload, *,
+def submit_selfcal(conn: Conn, blobs: BlobStore, parent: JobRecord, upload: Upload, *,
                    max_attempts: int) -> str:
     from calib.selfcal.rig import DEFAULT_OPTIONS
 

@@ -6,7 +6,7 @@ from typing import Any
 
 from store.db import Conn
 from store.figures import document_verdict
-from store.jobs import Job, job_inputs
+from store.jobs import JobRecord, job_inputs
 from store.results import get_result
 
 API = "/api/v1/calibrations"
@@ -18,7 +18,7 @@ def iso(t: float | None) -> str | None:
     return dt.datetime.fromtimestamp(t, dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
-def links(job: Job, cameras: list[int] | None = None) -> dict[str, Any]:
+def links(job: JobRecord, cameras: list[int] | None = None) -> dict[str, Any]:
     """The job's links. ``report`` needs an API key (a browser has none):
     ``report_link`` answers a signed, expiring URL that opens in a browser."""
     out: dict[str, Any] = {
@@ -35,17 +35,17 @@ def job_verdict(document: dict[str, Any] | None) -> str | None:
     return document_verdict(document)
 
 
-def error_of(job: Job) -> dict[str, Any] | None:
+def error_of(job: JobRecord) -> dict[str, Any] | None:
     if job.error_code is None:
         return None
     return {"code": job.error_code, "message": job.error_message or "", "detail": job.error_detail}
 
 
-def progress_of(job: Job) -> dict[str, Any]:
+def progress_of(job: JobRecord) -> dict[str, Any]:
     return {"stage": job.progress_stage, "done": job.progress_done, "total": job.progress_total}
 
 
-def job_view(conn: Conn, job: Job) -> dict[str, Any]:
+def job_view(conn: Conn, job: JobRecord) -> dict[str, Any]:
     """The full GET /api/v1/calibrations/{id} body."""
     result = get_result(conn, job.id) if job.status == "succeeded" else None
     counts: dict[int, int] = {}
@@ -65,7 +65,7 @@ def job_view(conn: Conn, job: Job) -> dict[str, Any]:
     }
 
 
-def job_summary(job: Job, cameras: list[int] | None = None, document: dict[str, Any] | None = None,
+def job_summary(job: JobRecord, cameras: list[int] | None = None, document: dict[str, Any] | None = None,
                 verdict: str | None = None) -> dict[str, Any]:
     """A list item: ``cameras`` with model files and the result ``document``
     of a succeeded job (or its ``verdict`` from the figures table) give its
@@ -78,7 +78,7 @@ def job_summary(job: Job, cameras: list[int] | None = None, document: dict[str, 
             "error": error_of(job), "links": links(job, cameras)}
 
 
-def job_snapshot(job: Job) -> dict[str, Any]:
+def job_snapshot(job: JobRecord) -> dict[str, Any]:
     """What the events stream sends on each change."""
     return {"id": job.id, "status": job.status, "attempts": job.attempts, "progress": progress_of(job),
             "error": error_of(job), "updated_at": iso(job.updated_at)}

@@ -34,7 +34,7 @@ class Links(BaseModel):
     stereo: str | None = Field(None, description="stereo jobs: the rig download (?format=opencv-yaml|ros|kalibr)")
 
 
-class Job(BaseModel):
+class JobResource(BaseModel):
     id: str
     status: Status
     mode: Literal["mono", "stereo"]

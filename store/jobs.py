@@ -62,7 +62,7 @@ class NewJob:
 
 
 @dataclass(frozen=True)
-class Job:
+class JobRecord:
     id: str
     status: str
     mode: str
@@ -161,7 +161,7 @@ def job_status(conn: Conn, job_id: str) -> str | None:
     return None if row is None else str(row[0])
 
 
-def get_job(conn: Conn, job_id: str) -> Job | None:
+def get_job(conn: Conn, job_id: str) -> JobRecord | None:
     row = conn.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
     return None if row is None else _job(conn, row)
 
@@ -169,7 +169,7 @@ def get_job(conn: Conn, job_id: str) -> Job | None:
 def list_jobs(conn: Conn, *, station: str | None = None, camera_serial: str | None = None,
               limit: int = 50, cursor: str | None = None, statuses: list[str] | None = None,
               since: float | None = None, until: float | None = None, verdict: str | None = None,
-              result_filter: Callable[[dict[str, Any]], bool] | None = None) -> tuple[list[Job], str | None]:
+              result_filter: Callable[[dict[str, Any]], bool] | None = None) -> tuple[list[JobRecord], str | None]:
     """Jobs newest first, filtered; returns (page, next cursor or None).
     ``cursor`` is the opaque string a previous page returned (ValueError if
     malformed). statuses: any of these; since / until: created_at >= since
@@ -205,7 +205,7 @@ def list_jobs(conn: Conn, *, station: str | None = None, camera_serial: str | No
     c_id: str | None = None
     if cursor:
         c_time, c_id = decode_cursor(cursor)
-    page: list[Job] = []
+    page: list[JobRecord] = []
     more = False
     while True:
         w, a = list(where), list(args)
@@ -448,11 +448,11 @@ def cancel_job(conn: Conn, job_id: str, now: float | None = None) -> bool:
     return cur.rowcount == 1
 
 
-def _job(conn: Conn, row: Any) -> Job:
+def _job(conn: Conn, row: Any) -> JobRecord:
     serials = [r[0] for r in conn.execute(
         "SELECT serial FROM job_cameras WHERE job_id = ? ORDER BY camera", (row["id"],))]
     detail = row["error_detail"]
-    return Job(
+    return JobRecord(
         id=row["id"], status=row["status"], mode=row["mode"], input_kind=row["input_kind"],
         config=json.loads(row["config"]), station=row["station"], attempts=row["attempts"],
         max_attempts=row["max_attempts"], worker_id=row["worker_id"],

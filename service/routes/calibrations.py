@@ -17,15 +17,14 @@ from service.auth import ReadKey, SubmitKey, check_station_claim, list_station, 
 from service.deps import BlobsDep, ConnDep, SettingsDep
 from service.errors import ApiError, ErrorResponse, not_found
 from service.presenters import API, job_snapshot, job_summary, job_view
-from service.schemas import Accepted, Job, JobPage
+from service.schemas import Accepted, JobPage, JobResource
 from service.schemas import Status as StatusValue
 from service.strict_query import STRICT_QUERY
 from service.submit import FILE_FIELDS, TEXT_FIELDS, submit
 from service.upload import receive_multipart
 from store import connect
 from store.figures import job_figures
-from store.jobs import Job as JobRow
-from store.jobs import cancel_job, get_job, list_jobs, result_model_cameras
+from store.jobs import JobRecord, cancel_job, get_job, list_jobs, result_model_cameras
 
 log = logging.getLogger(__name__)
 
@@ -152,13 +151,13 @@ def list_calibrations(
                       for j in jobs], "next_cursor": nxt}
 
 
-@router.get("/{job_id}", response_model=Job, responses=_ERRORS, summary="A job: status, progress, result")
+@router.get("/{job_id}", response_model=JobResource, responses=_ERRORS, summary="A job: status, progress, result")
 def get_calibration(job_id: str, conn: ConnDep, principal: ReadKey) -> dict:
     job = visible_job(conn, job_id, principal)
     return job_view(conn, job)
 
 
-@router.post("/{job_id}/cancel", response_model=Job, responses=_ERRORS, summary="Cancel a queued or running job")
+@router.post("/{job_id}/cancel", response_model=JobResource, responses=_ERRORS, summary="Cancel a queued or running job")
 def cancel_calibration(job_id: str, conn: ConnDep, principal: SubmitKey) -> dict:
     job = visible_job(conn, job_id, principal)
     if not cancel_job(conn, job_id):
@@ -168,7 +167,7 @@ def cancel_calibration(job_id: str, conn: ConnDep, principal: SubmitKey) -> dict
     return job_view(conn, job)
 
 
-def event_id(job: JobRow) -> int:
+def event_id(job: JobRecord) -> int:
     """The SSE id of a job snapshot: its updated_at in microseconds. Every
     state or progress change moves updated_at, so ids grow with the job's
     history and mean the same on every connection (a reconnect resumes)."""

@@ -17,7 +17,7 @@ from service.errors import ApiError, ErrorResponse, not_found
 from service.exports import EXPORTS, export_model
 from service.presenters import API
 from service.strict_query import STRICT_QUERY
-from store.jobs import Job
+from store.jobs import JobRecord
 from store.results import StoredResult, get_result
 
 router = APIRouter(prefix=API, tags=["models"], dependencies=[STRICT_QUERY])
@@ -29,7 +29,7 @@ _DOWNLOAD = {"headers": {"ETag": {"description": "sha256 of the body, quoted", "
                          "Content-Disposition": {"schema": {"type": "string"}}}}
 
 
-def succeeded_result(conn, job: Job) -> StoredResult:
+def succeeded_result(conn, job: JobRecord) -> StoredResult:
     """The stored result of a succeeded job (409 ``not_ready`` otherwise)."""
     if job.status != "succeeded":
         raise ApiError(409, "not_ready", f"calibration {job.id!r} is {job.status}; downloads exist once it succeeded",
@@ -40,7 +40,7 @@ def succeeded_result(conn, job: Job) -> StoredResult:
     return result
 
 
-def serial_of(job: Job, camera: int) -> str | None:
+def serial_of(job: JobRecord, camera: int) -> str | None:
     return job.camera_serials[camera] if camera < len(job.camera_serials) and job.camera_serials[camera] else None
 
 

@@ -75,7 +75,7 @@ def _visible(conn, session_id: str, principal: Principal, settings: Settings) ->
     """The session if it exists and the caller may see it (404 either way),
     expired first when idle too long."""
     row = get_session(conn, session_id)
-    if row is None or not principal.can_see(row):  # type: ignore[arg-type]  # has .station like a Job
+    if row is None or not principal.can_see(row):  # type: ignore[arg-type]  # has .station like a JobRecord
         raise not_found("session", session_id)
     if row.status == "open" and row.updated_at < time.time() - settings.session_idle_seconds:
         end_session(conn, session_id, "expired")

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 def test_openapi_shows_the_result_schema(app: TestClient) -> None:
     spec = app.get("/api/v1/openapi.json").json()
     schemas = spec["components"]["schemas"]
-    result = schemas["Job"]["properties"]["result"]
+    result = schemas["JobResource"]["properties"]["result"]
     assert {"$ref": "#/components/schemas/ResultDocument"} in result["anyOf"], result
     doc = schemas["ResultDocument"]
     assert {"cameras", "config", "versions"} <= set(doc["required"])

@@ -21,7 +21,7 @@ from calib.types import ImageInput, ViewObservation
 from store.blobs import BlobStore
 from store.db import Conn
 from store.followups import FollowupInfo, followup_info
-from store.jobs import Claim, Job, JobInput, fail_job, get_job, set_progress
+from store.jobs import Claim, JobInput, JobRecord, fail_job, get_job, set_progress
 from store.results import ResultSet, StoredResult, get_result
 from worker.artifacts import corners_vnl_text, jsonable, model_text, render_report_html, report_inputs_bytes
 
@@ -144,7 +144,7 @@ def store_artifacts(blobs: BlobStore, result: PipelineResult, images: list[list[
                      corners_sha256=put_text(blobs, sizes, corners) if corners is not None else None)
 
 
-def parent_of(conn: Conn, parent_id: str) -> tuple[Job, StoredResult | None]:
+def parent_of(conn: Conn, parent_id: str) -> tuple[JobRecord, StoredResult | None]:
     """The parent job of a follow-up and its result (None unless succeeded)."""
     parent = get_job(conn, parent_id)
     if parent is None:
