@@ -352,12 +352,23 @@ def _search_subset(
     document and the chosen view names (camera 0's for stereo pairs). The
     search trace and per-view diagnosis go into ``extras``."""
     from calib.subset.best_subset import search_subset
+    from calib.subset.objective import has_cold_start
 
+    lensmodel = _search_lensmodel(config)
+    seeded_here = seeds is None and not has_cold_start(lensmodel, config.backend)
+    if seeded_here:
+        # no closed-form start for this model (splined, ...): seed the search with the
+        # full solve of each camera on all its usable views (mrcal-calibrate-cameras' flow)
+        seeds = [solve_mono([v for v in c if v.usable], board, lensmodel, config.backend, size,
+                            seed=config.seed, reseed=config.reseed)
+                 for c, size in zip(cams, imagersizes, strict=True)]
     res = search_subset(
-        cams if paired else cams[0], board, _search_lensmodel(config), imagersizes if paired else imagersizes[0],
+        cams if paired else cams[0], board, lensmodel, imagersizes if paired else imagersizes[0],
         config.backend, config.subset, progress, seeds=list(seeds) if seeds else None,
     )
     extras["subset_trace"] = [(int(n), float(e)) for n, e in res.trace]
+    if seeded_here:
+        res.document["seeded_from"] = "the full solve on every usable view (this lens model has no cold start)"
     return res.document, set(res.chosen)
 
 

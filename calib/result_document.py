@@ -119,6 +119,7 @@ class SubsetResult(_Open):
     chosen: list[Any] = Field(default_factory=list, description="the views kept")
     dropped: list[Any] = Field(default_factory=list, description="the views left out")
     diagnosis: list[dict[str, Any]] = Field(default_factory=list, description="per view: error, leave-one-out, flag")
+    seeded_from: str | None = Field(None, description="what the search started from when not its own cold solve")
 
 
 class ResultDocument(_Open):

@@ -196,6 +196,12 @@ def evaluate(vs: ViewSet, lensmodel: str, backend: str, mask: np.ndarray,
         return Solution(seed.intrinsics, seed.rt, np.full(vs.n, 1e6), mask.copy())
 
 
+def has_cold_start(lensmodel: str, backend: str) -> bool:
+    """True when :func:`cold_solve` can start ``lensmodel`` from nothing (the
+    OpenCV family); other mrcal models (splined, ...) need a seed solution."""
+    return backend == "opencv" or lensmodel in _CV_FLAGS
+
+
 def cold_solve(vs: ViewSet, lensmodel: str, backend: str, mask: np.ndarray | None = None) -> Solution:
     """A calibration from scratch (no seed) on the views of mask (default all):
     OpenCV's closed-form initialisation + LM; for mrcal that result seeds

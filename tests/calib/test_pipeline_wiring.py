@@ -60,3 +60,20 @@ def test_subset_none_uses_every_view(left_obs) -> None:
 
 def test_subset_search_is_on_by_default() -> None:
     assert CalibrationConfig(board=BOARD).subset.method == "mcm+det"
+
+
+SPLINED = "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=8_Ny=6_fov_x_deg=80"
+
+
+def test_subset_search_on_a_splined_model(left_obs) -> None:
+    """A splined model has no closed-form start: the search is seeded with the full
+    solve (it used to fail with "cold start ... needs a seed solution")."""
+    cfg = CalibrationConfig(board=BOARD, lensmodel=SPLINED, subset=SubsetConfig(method="mcm+det", r=20, seed=3))
+    res = run_pipeline_from_observations(cfg, [left_obs])
+    cam = res.document["cameras"][0]
+    s = res.document["subset"]
+    assert cam["lensmodel"] == SPLINED and "no cold start" in s["seeded_from"]
+    assert set(s["chosen"]) == set(cam["images_used"]) and len(s["chosen"]) >= 3
+    assert s["e_chosen_px"] <= s["e_all_px"] * 1.01
+    # the same images solve to about the OpenCV8 fit on this 640x480 set (0.15-0.2 px)
+    assert 0.05 < cam["rms_px"] < 0.3
