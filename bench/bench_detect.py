@@ -12,7 +12,7 @@ temp dir), then runs, in the same process and run:
   pixels and separately from PNG and JPEG (q95) bytes (decode included).
 
 Prints wall time (total for N images) and corner error (RMS and max over
-all corners, px, against the exact projections). Target (issue 2): fast
+all corners, px, against the exact projections). Target (README, Measured figures): fast
 path < 3 s for 20 images on 2 cores, error no worse than the baseline's.
 
     .venv/bin/python bench/bench_detect.py [--n 20] [--baseline-n 3] [--workers 2]

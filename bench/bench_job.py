@@ -1,6 +1,6 @@
 """Wall time of one 20-image job from upload to result, split by stage,
 against detection + a bare `mrcal-calibrate-cameras` run on the same corners
-measured in the same run (issue 2's "the service adds under 25 %" target).
+measured in the same run (the "service adds under 25 %" target in README).
 
     .venv/bin/python bench/bench_job.py [--dataset photonvision_picam_chessboard_7x7/1920_1080_1]
         [--board chessboard:7x7:0.0254] [--n 20] [--repeat 2]

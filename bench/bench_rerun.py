@@ -1,5 +1,5 @@
 """Re-running a stored calibration vs calibrating from the images again
-(issue 9): the real store and worker runner on a temp data dir (no HTTP).
+(README, Using it: follow-ups): the real store and worker runner on a temp data dir (no HTTP).
 
 An image job (detect + solve + report) is run once, then re-runs of it with
 other lens models (stored corners, no detection) and, as the baseline in the

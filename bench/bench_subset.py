@@ -1,4 +1,4 @@
-"""Subset-search benchmarks (issue 4 speed targets, Table I, 100-run success).
+"""Subset-search benchmarks (speed targets, Table I, 100-run success: docs/subset_search.md).
 
     .venv/bin/python bench/bench_subset.py [speed] [exhaustive] [table] [success]
 

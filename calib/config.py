@@ -66,7 +66,7 @@ class CalibrationConfig(BaseModel):
     backend: Literal["mrcal", "opencv"] = "mrcal"
     station: str | None = Field(None, max_length=200)
     camera_serials: list[str] = Field(default_factory=list, max_length=2)
-    # on by default: views that do not belong are found and dropped (issues 4, 7)
+    # on by default: views that do not belong are found and dropped (docs/subset_search.md)
     subset: SubsetConfig = Field(default_factory=SubsetConfig)
     # quality (papers.md part A; docs/verdict.md): the station's detector noise
     # (px, 1 sigma; None = unknown: the chi2 gate is then not applicable), the

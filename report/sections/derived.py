@@ -1,4 +1,4 @@
-"""Report sections of follow-up jobs (issues 9, 6, 5), as HTML fragments with
+"""Report sections of follow-up jobs (re-runs, stereo error models, self-calibration), as HTML fragments with
 every figure an inline PNG (matplotlib Agg):
 
 - re-run: what changed in the config, the parent's and the child's results

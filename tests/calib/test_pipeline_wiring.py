@@ -1,5 +1,5 @@
 """The pipeline runs subset search and quality assessment and puts their
-contract keys into the result document (issues 4, 5, 7)."""
+contract keys into the result document (docs/result_schema.md)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""Corner files in and out (issue 9) and what every result stores to be
+"""Corner files in and out (README, Using it: follow-ups) and what every result stores to be
 reproduced: the corners.vnl a job exports feeds mrcal-calibrate-cameras
 and, submitted as a corners-only job, gives the image job's calibration."""
 from __future__ import annotations
@@ -54,7 +54,7 @@ def test_mrcal_calibrate_cameras_runs_on_exported_corners(dserver: Server, image
                                                           tmp_path: Path) -> None:
     """`mrcal-calibrate-cameras --corners-cache` on exactly our corners, same
     lens model, board and focal seed: the same intrinsics as our mrcal
-    backend (issue 9 acceptance, 1e-6 relative)."""
+    backend (1e-6 relative)."""
     job, _ = image_job
     with dserver.client() as c:
         (tmp_path / "corners.vnl").write_bytes(c.get(f"/api/v1/calibrations/{job['id']}/corners").content)

@@ -1,4 +1,4 @@
-"""Re-running a stored calibration with changed options (issue 9): no new
+"""Re-running a stored calibration with changed options (README, Using it: follow-ups): no new
 upload, no new detection (measured: the detector's own progress rows and
 the wall time), the same config reproduces the parent bit for bit, and the
 child's report compares both with a projection-difference map."""

@@ -1,4 +1,4 @@
-"""Stereo error model (issue 6) and stereo self-calibration (issue 5) of a
+"""Stereo error model and stereo self-calibration of a
 real stereo calibration (opencv_samples_stereo_9x6, cam0 = left, cam1 =
 right) through the real server and workers."""
 from __future__ import annotations
@@ -46,7 +46,7 @@ def _angle_deg(ra: np.ndarray, rb: np.ndarray) -> float:
 
 
 def _check_contract(doc: dict) -> None:
-    """The document keys issue 6's contract names (`calsvc stereo-errors --json`)."""
+    """The document keys the stereo-errors contract names (`calsvc stereo-errors --json`)."""
     mf = doc["misalignment_field"]
     assert len(mf["coefficients"]) == 15 and all(np.isfinite(mf["coefficients"]))
     for k in ("rms_px", "max_abs_px", "residual_rms_px"):

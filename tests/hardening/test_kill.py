@@ -1,4 +1,4 @@
-"""Crash test with real processes (issue 8), on the run's store backend
+"""Crash test with real processes (docs/hardening.md), on the run's store backend
 (--db): 50 small jobs (4 real images each) submitted round-robin to 2 API
 servers on one data dir / database into 3 `calsvc worker` processes while the test
 SIGKILLs a worker holding a job every 2.5-5 s (seeded; at most 8 kills to

@@ -46,7 +46,7 @@ ZOOMED = ("left01.jpg", "left04.jpg")
 
 @pytest.fixture(scope="session")
 def foreign_result(left_views: list[Path]):
-    """Issue 7's case through the real pipeline, OpenCV backend: the 13 left
+    """The foreign-views case through the real pipeline, OpenCV backend: the 13 left
     views with left01 and left04 replaced by copies zoomed 1.3x about
     (224, 192) px (what another camera's focal length and principal point
     look like), saved as zoom01.png / zoom04.png. Returns (PipelineResult,

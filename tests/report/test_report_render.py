@@ -144,7 +144,7 @@ def test_rejected_image_shows_why(left_views, tmp_path):
 
 
 def test_verdict_subset_and_stereo_sections_appear_when_present(mono_result):
-    """The optional sections render from the documented keys (issues 3-5
+    """The optional sections render from the documented keys (docs/result_schema.md
     add them to the document; their values here are inputs to the
     renderer) and tolerate partial content."""
     from calib.pipeline import PipelineResult
@@ -204,7 +204,7 @@ def test_thumbnail_draws_corners_and_scaled_residuals(left_views):
 
 
 def test_quality_figures_from_calib_quality(mono_result):
-    """With calib.quality's assessment (issue 5) in the document and its
+    """With calib.quality's assessment (docs/verdict.md) in the document and its
     grids in extras, the summary shows its verdict and MPE and the map is
     drawn from its grid (not recomputed)."""
     from calib.config import CalibrationConfig

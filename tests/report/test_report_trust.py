@@ -1,4 +1,4 @@
-"""Issue 5's Trust block and issue 7's flagged-view warning card in the
+"""The Trust block and the flagged-view warning card in the
 report, from real pipeline runs (opencv_samples_stereo_9x6 left views;
 mrcal backend for the trust figures, OpenCV backend with two views zoomed
 1.3x as 'another camera' for the warning card and the explained absence of

@@ -44,7 +44,7 @@ def _stored_pairs(server: Server, jid: str) -> list[tuple[str, str]]:
 
 
 def test_http_and_cli_pair_the_same_files_the_same_way(server: Server, datasets: Path, tmp_path: Path) -> None:
-    """The issue's example: cam0 left1..left11, cam1 right01..right11 uploaded
+    """The mis-paired rig example: cam0 left1..left11, cam1 right01..right11 uploaded
     in reverse order. Both paths use calib.stereo.pairing and pair view N
     with view N; config.pairing = "order" pairs by upload order instead."""
     import argparse

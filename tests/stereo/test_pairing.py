@@ -14,7 +14,7 @@ def _named(left: list[str], right: list[str], mode: str = "name") -> set[tuple[s
 
 
 def test_view_numbers_match_numerically_whatever_the_order() -> None:
-    # the example: left1..left11 against right01..right11 uploaded in reverse
+    # the mis-paired rig example: left1..left11 against right01..right11 uploaded in reverse
     left = [f"left{i}.jpg" for i in range(1, 12)]
     right = [f"right{i:02d}.jpg" for i in range(11, 0, -1)]
     assert _named(left, right) == {(f"left{i}.jpg", f"right{i:02d}.jpg") for i in range(1, 12)}

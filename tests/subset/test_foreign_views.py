@@ -1,4 +1,4 @@
-"""Issue 7 acceptance: two views of 'another camera' (the OpenCV sample left
+"""Foreign views: two views of 'another camera' (the OpenCV sample left
 views zoomed 1.3x about an off-centre point) among 11 genuine ones."""
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def test_robust_objective_drops_the_foreign_views(foreign_opencv_left, backend):
 
 
 def test_mean_objective_reproduces_the_papers_preference(foreign_opencv_left):
-    """Issue 7's table: under the paper's mean, 11 genuine + 1 foreign view
+    """The foreign-views table (docs/subset_search.md): under the paper's mean, 11 genuine + 1 foreign view
     score lower than the 11 genuine views, although every genuine view is
     worse under that calibration; the robust objective ranks them the other
     way round."""

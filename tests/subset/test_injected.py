@@ -1,4 +1,4 @@
-"""Issue 4 acceptance: 3 bad views injected into 20 real views are dropped,
+"""Subset search acceptance: 3 bad views injected into 20 real views are dropped,
 exactly those, and e(chosen) is far below e(all)."""
 from __future__ import annotations
 
