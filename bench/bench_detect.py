@@ -16,6 +16,15 @@ all corners, px, against the exact projections). Target (README, Measured figure
 path < 3 s for 20 images on 2 cores, error no worse than the baseline's.
 
     .venv/bin/python bench/bench_detect.py [--n 20] [--baseline-n 3] [--workers 2]
+
+With --real (or --real-only): every real set in ../shared/datasets
+(chessboard and ChArUco) and a degraded render set (distortion, blur, noise,
+vignetting, perspective, JPEG), per detector variant (ours, classic +
+cornerSubPix, SB, SB + ACCURACY) on one thread: ms/image, images found and
+the mrcal LENSMODEL_OPENCV8 calibration RMS from those corners, with ours
+against the best OpenCV variant (bench/bench_detect_real.py).
+
+    .venv/bin/python bench/bench_detect.py --real-only [--sets picam320,sony]
 """
 from __future__ import annotations
 
@@ -96,8 +105,57 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=20)
     ap.add_argument("--baseline-n", type=int, default=3, help="images for the slow SB+ACCURACY baseline")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--real", action="store_true", help="also every real set and the degraded renders")
+    ap.add_argument("--real-only", action="store_true", help="only the real sets and the degraded renders")
+    ap.add_argument("--sets", default="", help="comma-separated real set names (default: all)")
     args = ap.parse_args()
+    if not args.real_only:
+        rendered_main(args)
+    if args.real or args.real_only:
+        real_main(args.sets)
 
+
+def real_main(sets: str) -> None:
+    """Print the real-set table and the degraded-render table (one thread)."""
+    from bench.bench_detect_real import EXPERIMENTAL, REAL_SETS, run_rendered, run_set
+    from bench.common import datasets_root
+
+    cv2.setNumThreads(1)
+    root = datasets_root()
+    wanted = {s for s in sets.split(",") if s}
+    print(f"\nreal sets under {root}, one thread, cv2 {cv2.__version__}; RMS: mrcal LENSMODEL_OPENCV8 from each "
+          "variant's corners; ratios: ours / best OpenCV variant (RMS), ours / classic+cornerSubPix (time)")
+    print("| set | size | variant | ms/img | found | RMS px |\n|---|---|---|---|---|---|")
+    verdicts = []
+    for name, folder, pattern, board in REAL_SETS:
+        if wanted and name not in wanted:
+            continue
+        rows = run_set(root, name, folder, pattern, board)
+        for r in rows:
+            print(f"| {name} | {r['size'][0]}x{r['size'][1]} | {r['variant']} | {r['ms']:.1f} | {r['found']}/{r['n']} "
+                  f"| {r['rms']:.4f} |", flush=True)
+        ours = rows[0]
+        base = [r for r in rows if r["variant"] not in ("ours", EXPERIMENTAL)]
+        exp = next((r["rms"] for r in rows if r["variant"] == EXPERIMENTAL), float("nan"))
+        best_rms = min(r["rms"] for r in base if np.isfinite(r["rms"]))
+        best_found = max(r["found"] for r in base)
+        classic = next((r for r in base if r["variant"] == "classic+cornerSubPix"), None)
+        t_ratio = ours["ms"] / classic["ms"] if classic else float("nan")
+        verdicts.append((name, ours["found"], best_found, ours["rms"] / best_rms, t_ratio, exp / best_rms))
+    print("\n| set | views ours/best | RMS ours/best | time ours/classic | acceptance | experimental RMS/best |"
+          "\n|---|---|---|---|---|---|")
+    for name, f, bf, rr, tr, er in verdicts:
+        ok = f >= bf and rr <= 1.01 and (not np.isfinite(tr) or tr <= 1.5)
+        print(f"| {name} | {f}/{bf} | {rr:.3f}x | {tr:.2f}x | {'met' if ok else 'NOT met'} | {er:.3f}x |", flush=True)
+    rows = run_rendered()
+    print("\ndegraded renders 1280x960 (OPENCV8 distortion, 45 deg tilt, blur 1.3 px, noise 5, vignetting, JPEG 85)")
+    print("| variant | ms/img | found | corner error RMS px | same-images RMS px |\n|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['variant']} | {r['ms']:.1f} | {r['found']}/{r['n']} | {r['err']:.4f} | "
+              f"{r['err_common']:.4f} ({r['n_common']} images) |", flush=True)
+
+
+def rendered_main(args: argparse.Namespace) -> None:
     paths, truth = rendered_set(args.n)
     grays = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
     data = [p.read_bytes() for p in paths]

@@ -55,6 +55,10 @@ SB_RNG_SEED = 0
 
 NOT_DETECTED = "board not detected"
 
+# Bump when the corners returned for the same image change: corner caches
+# (calib.testing.datasets) fold it into their keys.
+DETECTOR_VERSION = "2"
+
 
 # ---------------------------------------------------------------- ordering
 def canonical_order(corners: np.ndarray, board: BoardSpec) -> np.ndarray:
@@ -196,7 +200,9 @@ def _find_reduced(
     # refined at full resolution), so the cheap classic detector goes first
     # (~10 ms vs SB's ~150 ms at 1000 px); SB catches what it misses.
     finders = (
-        ("classic", lambda g: find_classic(g, board, refine=True)),
+        # no cornerSubPix on the reduced copy: its corners only seed the
+        # full-resolution one below (same corners to ~1e-3 px, less time)
+        ("classic", lambda g: find_classic(g, board, refine=False)),
         ("sb", lambda g: find_sb(g, board, sb_flags)),
     )
     for name, finder in finders:

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from calib.boards import BoardSpec
-from calib.detect import detect_images
+from calib.detect import DETECTOR_VERSION, detect_images
 from calib.types import ImageInput, ViewObservation
 
 # (folder relative to the datasets root, glob, board string) of the real sets
@@ -56,8 +56,9 @@ def read_gray(path: Path) -> np.ndarray:
 
 
 def detect_cached(images: list[tuple[str, np.ndarray]], board: BoardSpec) -> list[ViewObservation]:
-    """detect_images on (name, grey (H, W) uint8) images, cached by content."""
-    h = hashlib.sha256(str(board).encode())
+    """detect_images on (name, grey (H, W) uint8) images, cached by content
+    and calib.detect.DETECTOR_VERSION (a new detector never reads old corners)."""
+    h = hashlib.sha256(f"{board}|detector {DETECTOR_VERSION}".encode())
     for name, g in images:
         h.update(name.encode())
         h.update(np.ascontiguousarray(g).tobytes())
