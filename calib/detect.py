@@ -7,6 +7,11 @@ ACCURACY 15/25, classic 25/25). Large images (longer side > 1600 px) are
 searched on a copy reduced to 1000 px and the corners refined at full
 resolution with ``cornerSubPix`` (SB with ACCURACY costs ~12 s per 4000x3000
 image; this path ~30 ms with a smaller corner error, bench/bench_detect.py).
+They are searched at ~640 px first (then ~1000, then ~2000 px; integer
+reduction factors), and the full-resolution window is sized from the
+image's size alone, so the copy a board was found on does not change its
+corners (1e-4 px on the 1920x1080 picam set and the 4000x3000 renders; the
+search costs about half).
 ChArUco boards go to ``calib.charuco.detect_charuco``.
 
 Canonical order (see calib.boards): row-major, index = row*cols + col. A
@@ -38,9 +43,14 @@ from calib.io.images import as_gray, decode_gray
 from calib.types import ImageInput, ProgressFn, ViewObservation, no_progress
 
 # Images whose longer side exceeds NATIVE_MAX_SIDE_PX are searched on a copy
-# reduced to SEARCH_MAX_SIDE_PX (then, if not found, to twice that).
+# reduced to SEARCH_MAX_SIDE_PX (then, if not found, to each larger of
+# RETRY_SIDES_PX: boards too small to find at 640 px).
 NATIVE_MAX_SIDE_PX = 1600
-SEARCH_MAX_SIDE_PX = 1000
+SEARCH_MAX_SIDE_PX = 640
+RETRY_SIDES_PX = (1000, 2000)
+# the full-resolution cornerSubPix window is sized for a copy of this side,
+# whichever copy found the board
+REFINE_REF_SIDE_PX = 1000
 # SB's EXHAUSTIVE search costs ~1.5x and, on some real sets (gloworm), finds
 # fewer boards than without it: it is the last resort, after the classic one.
 _SB_FLAGS = cv2.CALIB_CB_ACCURACY
@@ -57,7 +67,7 @@ NOT_DETECTED = "board not detected"
 
 # Bump when the corners returned for the same image change: corner caches
 # (calib.testing.datasets) fold it into their keys.
-DETECTOR_VERSION = "2"
+DETECTOR_VERSION = "3"
 
 
 # ---------------------------------------------------------------- ordering
@@ -152,8 +162,8 @@ def find_chessboard(
     gray: uint8 (H, W).
     search_max_side: images whose longer side exceeds NATIVE_MAX_SIDE_PX are
         searched on a copy reduced to this size (INTER_AREA; if not found,
-        to twice this size), found corners refined with cornerSubPix at full
-        resolution.
+        to each larger size of RETRY_SIDES_PX), found corners refined with
+        cornerSubPix at full resolution.
     reduced_sb_flags: findChessboardCornersSB flags on the reduced copy, where
         SB backs up the classic detector (ACCURACY is pointless there: the
         full-resolution refinement decides).
@@ -177,25 +187,31 @@ def find_chessboard(
             return canonical_order(c, board), "sb-exhaustive"
         return None, None
 
-    # a board too small to find at the reduced size gets a second chance at 2x
-    for side in (search_max_side, 2 * search_max_side):
-        scale = max(w, h) / side
-        if side != search_max_side and scale < 1.25:
-            break
-        found = _find_reduced(gray, board, scale, reduced_sb_flags)
+    # a board too small to find at the reduced size gets more chances, larger;
+    # integer factors: INTER_AREA is a plain block mean then (~3x faster)
+    tried: set[int] = set()
+    for side in (search_max_side, *(s for s in RETRY_SIDES_PX if s > search_max_side)):
+        factor = round(max(w, h) / side)
+        if factor < 2 or factor in tried:
+            continue
+        tried.add(factor)
+        found = _find_reduced(gray, board, factor, reduced_sb_flags)
         if found[0] is not None:
             return found
     return None, None
 
 
 def _find_reduced(
-    gray: np.ndarray, board: BoardSpec, scale: float, sb_flags: int
+    gray: np.ndarray, board: BoardSpec, factor: int, sb_flags: int
 ) -> tuple[np.ndarray | None, str | None]:
-    """Search a copy reduced by ``scale``; refine at full resolution."""
+    """Search a copy reduced by the integer ``factor`` (the image cropped to
+    a multiple of it, so each copy pixel is the mean of factor x factor
+    pixels); refine at full resolution."""
     h, w = gray.shape
-    small = cv2.resize(gray, (round(w / scale), round(h / scale)), interpolation=cv2.INTER_AREA)
-    sx, sy = w / small.shape[1], h / small.shape[0]
-    tag = f"@1/{scale:.3g}"
+    hc, wc = h // factor * factor, w // factor * factor
+    small = cv2.resize(gray[:hc, :wc], (wc // factor, hc // factor), interpolation=cv2.INTER_AREA)
+    sx = sy = float(factor)
+    tag = f"@1/{factor}"
     # On the reduced copy only the board's location matters (the corners are
     # refined at full resolution), so the cheap classic detector goes first
     # (~10 ms vs SB's ~150 ms at 1000 px); SB catches what it misses.
@@ -213,8 +229,10 @@ def _find_reduced(
         c_full = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
         # the window must cover the initial error (a fraction of a reduced
         # pixel); larger windows also average more edge pixels: on 4000x3000
-        # renders a 20 px half-window gives 0.029 px RMS, 8 px 0.034 px
-        c_full = _subpix(gray, c_full, board, max_win=int(np.clip(5 * scale, 8, 24)))
+        # renders a 20 px half-window gives 0.029 px RMS, 8 px 0.034 px. It
+        # depends on the image's size only, not on the copy searched.
+        ref_scale = max(w, h) / REFINE_REF_SIDE_PX
+        c_full = _subpix(gray, c_full, board, max_win=int(np.clip(5 * ref_scale, 8, 24)))
         return canonical_order(c_full, board), name + tag
     return None, None
 

@@ -63,7 +63,7 @@ def test_large_image_fast_path_accuracy() -> None:
     model = truth_model("LENSMODEL_OPENCV8", (2400, 1800))
     images, truth, _ = render_views(model, BOARD, 1, seed=5)
     corners, detector = find_chessboard(images[0][1], BOARD)
-    assert detector == "classic@1/2.4"
+    assert detector == "classic@1/4"  # searched at 600 px
     assert _rms(corners, truth[0]) < 0.06
 
 
@@ -182,3 +182,18 @@ def test_detected_order_follows_the_physical_board(spec: str, rolls: tuple[int, 
         # a wrong order would be off by >= one square (~22 px here); the
         # accuracy proper is tested above (axis-aligned edges: ~0.11 px)
         assert _rms(v.corners, q) < 0.3, roll
+
+
+def test_corner_cache_key_holds_the_detector_version(rendered, tmp_path, monkeypatch) -> None:
+    """A new DETECTOR_VERSION never reads corners cached by an older detector."""
+    import calib.testing.datasets as ds
+
+    monkeypatch.setenv("CALSVC_CACHE", str(tmp_path))
+    images = rendered[0][:1]
+    first = ds.detect_cached(images, BOARD)
+    assert len(list(tmp_path.glob("*.pkl"))) == 1
+    assert ds.detect_cached(images, BOARD)[0].corners.tolist() == first[0].corners.tolist()  # a cache hit
+    assert len(list(tmp_path.glob("*.pkl"))) == 1
+    monkeypatch.setattr(ds, "DETECTOR_VERSION", ds.DETECTOR_VERSION + "-next")
+    ds.detect_cached(images, BOARD)
+    assert len(list(tmp_path.glob("*.pkl"))) == 2
