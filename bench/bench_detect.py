@@ -125,7 +125,7 @@ def real_main(sets: str) -> None:
     wanted = {s for s in sets.split(",") if s}
     print(f"\nreal sets under {root}, one thread, cv2 {cv2.__version__}; RMS: mrcal LENSMODEL_OPENCV8 from each "
           "variant's corners; ratios: ours / best OpenCV variant (RMS), ours / classic+cornerSubPix (time)")
-    print("| set | size | variant | ms/img | found | RMS px |\n|---|---|---|---|---|---|")
+    print("| set | size | variant | ms/img | found | RMS px | RMS px, images all found |\n|---|---|---|---|---|---|---|")
     verdicts = []
     for name, folder, pattern, board in REAL_SETS:
         if wanted and name not in wanted:
@@ -133,20 +133,24 @@ def real_main(sets: str) -> None:
         rows = run_set(root, name, folder, pattern, board)
         for r in rows:
             print(f"| {name} | {r['size'][0]}x{r['size'][1]} | {r['variant']} | {r['ms']:.1f} | {r['found']}/{r['n']} "
-                  f"| {r['rms']:.4f} |", flush=True)
+                  f"| {r['rms']:.4f} | {r['rms_common']:.4f} ({r['n_common']}) |", flush=True)
         ours = rows[0]
         base = [r for r in rows if r["variant"] not in ("ours", EXPERIMENTAL)]
         exp = next((r["rms"] for r in rows if r["variant"] == EXPERIMENTAL), float("nan"))
+        common = [r["rms_common"] for r in base if np.isfinite(r["rms_common"])]
+        rr_common = ours["rms_common"] / min(common) if common else float("nan")
         best_rms = min(r["rms"] for r in base if np.isfinite(r["rms"]))
         best_found = max(r["found"] for r in base)
         classic = next((r for r in base if r["variant"] == "classic+cornerSubPix"), None)
         t_ratio = ours["ms"] / classic["ms"] if classic else float("nan")
-        verdicts.append((name, ours["found"], best_found, ours["rms"] / best_rms, t_ratio, exp / best_rms))
-    print("\n| set | views ours/best | RMS ours/best | time ours/classic | acceptance | experimental RMS/best |"
-          "\n|---|---|---|---|---|---|")
-    for name, f, bf, rr, tr, er in verdicts:
+        verdicts.append((name, ours["found"], best_found, ours["rms"] / best_rms, rr_common, t_ratio,
+                         exp / best_rms))
+    print("\n| set | views ours/best | RMS ours/best | same images | time ours/classic | acceptance "
+          "| experimental RMS/best |\n|---|---|---|---|---|---|---|")
+    for name, f, bf, rr, rc, tr, er in verdicts:
         ok = f >= bf and rr <= 1.01 and (not np.isfinite(tr) or tr <= 1.5)
-        print(f"| {name} | {f}/{bf} | {rr:.3f}x | {tr:.2f}x | {'met' if ok else 'NOT met'} | {er:.3f}x |", flush=True)
+        print(f"| {name} | {f}/{bf} | {rr:.3f}x | {rc:.3f}x | {tr:.2f}x | {'met' if ok else 'NOT met'} | {er:.3f}x |",
+              flush=True)
     rows = run_rendered()
     print("\ndegraded renders 1280x960 (OPENCV8 distortion, 45 deg tilt, blur 1.3 px, noise 5, vignetting, JPEG 85)")
     print("| variant | ms/img | found | corner error RMS px | same-images RMS px |\n|---|---|---|---|---|")

@@ -231,14 +231,24 @@ def run_set(root: Path, name: str, folder: str, pattern: str, board_str: str) ->
     size = (grays[0].shape[1], grays[0].shape[0])
     variants = charuco_variants(board) if board.kind == "charuco" else chessboard_variants(board)
     rows = []
+    names = [p.name for p in files]
+    outs = []
     for vname, fn in variants.items():
         fn(grays[0])  # warm-up: first-call costs are not per-image costs
         t0 = time.perf_counter()
         out = [fn(g) for g in grays]
         ms = (time.perf_counter() - t0) / len(grays) * 1000
+        outs.append(out)
         rows.append({"set": name, "size": size, "n": len(grays), "variant": vname, "ms": ms,
                      "found": sum(c is not None for c in out),
-                     "rms": calibration_rms(board, size, [p.name for p in files], out)})
+                     "rms": calibration_rms(board, size, names, out)})
+    # like for like: only the images every variant found (RMS from fewer,
+    # easier views is not comparable); NaN below 4 common images
+    common = [i for i in range(len(grays)) if all(o[i] is not None for o in outs)]
+    for r, out in zip(rows, outs, strict=True):
+        r["n_common"] = len(common)
+        r["rms_common"] = (calibration_rms(board, size, [names[i] for i in common], [out[i] for i in common])
+                           if len(common) >= 4 else float("nan"))
     return rows
 
 
