@@ -4,14 +4,14 @@ Chessboards: ``findChessboardCornersSB`` first, then the classic
 ``findChessboardCorners`` + ``cornerSubPix`` (SB misses boards on some real
 sets, e.g. photonvision_gloworm: SB with EXHAUSTIVE|ACCURACY 5/25, with
 ACCURACY 15/25, classic 25/25). Large images (longer side > 1600 px) are
-searched on a copy reduced to 1000 px and the corners refined at full
-resolution with ``cornerSubPix`` (SB with ACCURACY costs ~12 s per 4000x3000
-image; this path ~30 ms with a smaller corner error, bench/bench_detect.py).
-They are searched at ~640 px first (then ~1000, then ~2000 px; integer
-reduction factors), and the full-resolution window is sized from the
-image's size alone, so the copy a board was found on does not change its
-corners (1e-4 px on the 1920x1080 picam set and the 4000x3000 renders; the
-search costs about half).
+searched on a reduced copy and the corners refined at full resolution with
+``cornerSubPix`` (SB with ACCURACY costs ~12 s per 4000x3000 image; this
+path ~30 ms with a smaller corner error, bench/bench_detect.py). The copy is
+~640 px first (then ~1000, then ~2000 px; integer reduction factors), and
+the full-resolution window is sized from the image's size alone, so the
+copy a board was found on does not change its corners (1e-4 px against a
+1000 px search on the 1920x1080 picam set and the 4000x3000 renders, at
+about half the cost; docs/detection.md).
 ChArUco boards go to ``calib.charuco.detect_charuco``.
 
 Canonical order (see calib.boards): row-major, index = row*cols + col. A
