@@ -33,5 +33,12 @@ class TooFewViewsError(CalibError):
     code = "too_few_views"
 
 
+class NoBoardFoundError(TooFewViewsError):
+    """No image of a camera gave a view of the board (usually a wrong board
+    string); ``detail["rejected"]`` lists every image with its reason."""
+
+    code = "no_board_found"
+
+
 class SolveError(CalibError):
     code = "solve_failed"

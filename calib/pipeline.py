@@ -37,7 +37,7 @@ import numpy as np
 
 from calib.boards import BoardSpec
 from calib.config import AUTO_LENSMODEL, OPENCV_FISHEYE, CalibrationConfig
-from calib.errors import ConfigError, TooFewViewsError
+from calib.errors import ConfigError, NoBoardFoundError, TooFewViewsError
 from calib.mono import MIN_VIEWS, solve_mono
 from calib.result_document import SCHEMA_VERSION
 from calib.roi import check_roi_fits
@@ -146,6 +146,7 @@ def run_pipeline_from_observations(
     n_cams = _n_cameras(config)
     if len(observations) != n_cams:
         raise ConfigError(f"mode {config.mode!r} needs {n_cams} observation list(s), got {len(observations)}")
+    check_board_found(config, observations)
     for views_of_camera in observations:
         _check_degrees_of_freedom(config, views_of_camera)
     if config.mode == "stereo":
@@ -259,6 +260,33 @@ def too_few_message(views: list[ViewObservation]) -> str:
     if reasons and set(reasons) == {"board not detected"}:
         msg += "; check the board string: chessboard:COLSxROWS:SQUARE counts inner corners"
     return msg
+
+
+def check_board_found(config: CalibrationConfig, observations: list[list[ViewObservation]]) -> None:
+    """Raise NoBoardFoundError when no image of some camera gave a usable
+    view, before anything else can fail with a less telling message.
+
+    detail: {"board": str, "rejected": [{"image", "reason"}] (mono) or
+    [{"camera", "image", "reason"}] (stereo: every camera's rejected images,
+    in camera then input order), "cameras": [{"camera", "images", "usable"}]}.
+    """
+    empty = [i for i, views in enumerate(observations) if views and not any(v.usable for v in views)]
+    if not empty:
+        return
+    stereo = len(observations) > 1
+    reasons = Counter(_reason_kind(v.reason or "no corners") for i in empty for v in observations[i])
+    why = ", ".join(f"{k}: {n}" for k, n in reasons.items())
+    where = " and ".join(f"camera {i}'s {len(observations[i])} image(s)" for i in empty) if stereo \
+        else f"{len(observations[0])} image(s)"
+    msg = f"no board {config.board} found in any of {where} (rejected: {why})"
+    if "board not detected" in reasons:
+        msg += ("; check the board string: chessboard:COLSxROWS:SQUARE counts inner corners, "
+                "charuco:SXxSY:SQUARE_M:MARKER_M:DICT counts squares")
+    rejected = [{**({"camera": i} if stereo else {}), **r} for i, views in enumerate(observations)
+                for r in rejected_list(views)]
+    cameras = [{"camera": i, "images": len(views), "usable": sum(v.usable for v in views)}
+               for i, views in enumerate(observations)]
+    raise NoBoardFoundError(msg, {"board": config.board, "rejected": rejected, "cameras": cameras})
 
 
 def check_unique_names(views: list[ViewObservation]) -> None:

@@ -128,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
         console.close()
         console.message(f"error: {e.code}: {e.message}")
         for r in (e.detail or {}).get("rejected", []) if isinstance(e.detail, dict) else []:
-            console.message(f"  {r.get('image')}: {r.get('reason')}")
+            cam = f"camera {r['camera']} " if "camera" in r else ""
+            console.message(f"  {cam}{r.get('image')}: {r.get('reason')}")
         return 1
     except OSError as e:
         console.close()
