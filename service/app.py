@@ -16,6 +16,7 @@ from service.body_limits import BodyLimits
 from service.capture_sessions import SessionRegistry
 from service.console.pages import router as console_router
 from service.errors import install_error_handlers
+from service.http_server import Draining
 from service.routes import (
     batches,
     calibrations,
@@ -68,6 +69,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.blobs = blobs
     app.state.capture_sessions = SessionRegistry()
+    app.state.draining = Draining()  # set by service.http_server.DrainingServer at shutdown
     install_error_handlers(app)
     app.add_middleware(BodyLimits, max_json_bytes=settings.max_json_bytes, auth_on=settings.auth == "on")
     app.add_middleware(SecurityHeaders)

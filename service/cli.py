@@ -100,6 +100,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from service.app import create_app
+    from service.http_server import DrainingServer, header_timeout_protocol
     from worker.supervisor import Supervisor
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s serve[%(process)d] %(levelname)s %(message)s")
@@ -113,8 +114,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     sup.start()
     try:
         # httptools: uvicorn's h11 parser caps uploads near 200 MB/s on loopback (docs/hardening.md)
-        uvicorn.run(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5, http="httptools",
-                    timeout_keep_alive=s.keep_alive_seconds)
+        config = uvicorn.Config(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5,
+                                http=header_timeout_protocol(s.header_timeout_seconds),
+                                timeout_keep_alive=s.keep_alive_seconds)
+        server = DrainingServer(config, app.state.draining)
+        server.run()
+        if not server.started:
+            return 3  # uvicorn's startup failure (the port in use...), as uvicorn.run exits
     except KeyboardInterrupt:  # uvicorn re-raises the SIGINT it handled gracefully
         pass
     finally:

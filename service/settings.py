@@ -44,6 +44,9 @@ class Settings(BaseSettings):
                                 "less as a problem.")
     keep_alive_seconds: int = Field(5, ge=1, le=300, description="An idle HTTP keep-alive connection is closed "
                                     "after this many seconds.")
+    header_timeout_seconds: float = Field(10.0, gt=0, le=300, description="A connection whose request headers "
+                                          "are not complete this many seconds after it opened (or after the "
+                                          "request's first byte) is answered 408 and closed (slow-header clients).")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
     poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")

@@ -10,6 +10,7 @@ import os
 import re
 import shutil
 import uuid
+from collections.abc import AsyncIterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,6 +115,15 @@ class _Receiver:
         if b"name" not in opts:
             raise _Reject(ApiError(422, "invalid_request", "multipart part without a field name"))
         self._field = opts[b"name"].decode("utf-8", "replace")
+        if self._field in self.file_fields and not opts.get(b"filename"):
+            # filename="" (httpx and curl then leave the parameter out): results and
+            # stereo pairing name images by it, so a generated name would surprise
+            n = len(self.files) + 1
+            raise _Reject(ApiError(422, "invalid_request",
+                                   f"file part {n} of field {self._field!r} has an empty file name; send every "
+                                   f"file with its name (Content-Disposition: form-data; name=\"{self._field}\"; "
+                                   'filename="left01.jpg"): results and stereo pairing refer to files by name',
+                                   {"field": self._field, "part": n, "reason": "empty_filename"}))
         if b"filename" in opts:
             if self._field not in self.file_fields:
                 raise _Reject(ApiError(422, "invalid_request",
@@ -217,7 +227,7 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
         raise ApiError(422, "invalid_request", "multipart body without a boundary")
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > max_bytes:
-        await _drain(request, min(int(declared), DRAIN_CAP_BYTES))
+        await _drain(_Body(request), min(int(declared), DRAIN_CAP_BYTES))
         raise too_large(max_bytes)
     needed = (int(declared) if declared is not None and declared.isdigit() else 0) + min_free_bytes
     tmp_root.mkdir(parents=True, exist_ok=True)
@@ -231,20 +241,21 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
                     max_file_bytes if max_file_bytes is not None else max_bytes)
     parser = MultipartParser(boundary, rcv.callbacks())
     total = 0
+    body = _Body(request)
     upload = Upload(rcv.fields, rcv.files, tmp_dir)
     try:
         try:
-            async for chunk in request.stream():
+            async for chunk in body.chunks():
                 total += len(chunk)
                 if total > max_bytes:
                     rcv.close()
-                    await _drain(request, DRAIN_CAP_BYTES)
+                    await _drain(body, DRAIN_CAP_BYTES)
                     raise too_large(max_bytes)
                 parser.write(chunk)
             parser.finalize()
         except _Reject as r:
             rcv.close()
-            await _drain(request, DRAIN_CAP_BYTES)
+            await _drain(body, DRAIN_CAP_BYTES)
             raise r.err from None
         except FormParserError as e:
             raise ApiError(422, "invalid_request", f"malformed multipart body: {e}") from None
@@ -268,11 +279,42 @@ async def receive_multipart(request: Request, tmp_root: Path, *, max_bytes: int,
     return upload
 
 
-async def _drain(request: Request, cap: int) -> None:
+def shutting_down() -> ApiError:
+    return ApiError(503, "shutting_down", "the service is shutting down; nothing of this upload was stored; "
+                    "send it again", {"retryable": True}, headers={"Connection": "close", "Retry-After": "5"})
+
+
+class _Body:
+    """The request body as it arrives (request.stream() cannot be woken):
+    answers 503 ``shutting_down`` as soon as the server drains
+    (service.http_server.DrainingServer wakes a receive() waiting for
+    bytes). ``done`` once the last chunk was received."""
+
+    def __init__(self, request: Request) -> None:
+        self.request = request
+        self.done = False
+        self.draining = getattr(request.app.state, "draining", None)
+
+    async def chunks(self) -> AsyncIterator[bytes]:
+        while not self.done:
+            if self.draining is not None and self.draining.is_set:
+                raise shutting_down()
+            message = await self.request.receive()
+            if self.draining is not None and self.draining.is_set:
+                raise shutting_down()
+            if message["type"] == "http.disconnect":
+                raise ClientDisconnect()
+            self.done = not message.get("more_body", False)
+            body = message.get("body", b"")
+            if body:
+                yield body
+
+
+async def _drain(body: _Body, cap: int) -> None:
     """Read and discard the rest of the body, at most ``cap`` bytes."""
     n = 0
     try:
-        async for chunk in request.stream():
+        async for chunk in body.chunks():
             n += len(chunk)
             if n > cap:
                 return

@@ -1,0 +1,94 @@
+"""The uvicorn server `calsvc serve` runs (docs/hardening.md, "Connections
+and shutdown"): uvicorn's httptools protocol with a header-read timeout, and
+a server that tells in-flight uploads it is shutting down before its
+graceful-shutdown wait (so they answer 503 instead of being cancelled into a
+500)."""
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from typing import Any
+
+import uvicorn
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+log = logging.getLogger("calsvc.http")
+
+
+class Draining:
+    """Set once when the server starts shutting down (app.state.draining)."""
+
+    def __init__(self) -> None:
+        self.is_set = False
+
+    def set(self) -> None:
+        self.is_set = True
+
+
+def _timeout_answer() -> bytes:
+    body = json.dumps({"error": {"code": "request_timeout", "message": "the request headers did not arrive in "
+                                 "time; the connection is closed", "detail": None}}).encode()
+    return (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
+            b"content-length: " + str(len(body)).encode() + b"\r\n\r\n" + body)
+
+
+def header_timeout_protocol(seconds: float) -> type[HttpToolsProtocol]:
+    """uvicorn's httptools protocol, closing a connection whose request
+    headers are not complete ``seconds`` after it opened or after the
+    request's first byte (a slow-header client: uvicorn has no such limit;
+    the idle time between requests is uvicorn's keep-alive timeout)."""
+
+    class HeaderTimeoutProtocol(HttpToolsProtocol):
+        _header_timer: asyncio.TimerHandle | None = None
+
+        def _arm(self) -> None:
+            if self._header_timer is None:
+                self._header_timer = self.loop.call_later(seconds, self._headers_too_slow)
+
+        def _disarm(self) -> None:
+            if self._header_timer is not None:
+                self._header_timer.cancel()
+                self._header_timer = None
+
+        def _headers_too_slow(self) -> None:
+            self._header_timer = None
+            if not self.transport.is_closing():
+                log.warning("closing a connection from %s: headers not complete after %.1f s", self.client, seconds)
+                self.transport.write(_timeout_answer())
+                self.transport.close()
+
+        def connection_made(self, transport: Any) -> None:  # type: ignore[override]
+            super().connection_made(transport)
+            self._arm()
+
+        def on_message_begin(self) -> None:
+            super().on_message_begin()
+            self._arm()
+
+        def on_headers_complete(self) -> None:
+            self._disarm()
+            super().on_headers_complete()
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            self._disarm()
+            super().connection_lost(exc)
+
+    return HeaderTimeoutProtocol
+
+
+class DrainingServer(uvicorn.Server):
+    """uvicorn.Server that sets ``draining`` and wakes every request waiting
+    for body bytes before the graceful-shutdown wait begins."""
+
+    def __init__(self, config: uvicorn.Config, draining: Draining) -> None:
+        super().__init__(config)
+        self.draining = draining
+
+    async def shutdown(self, sockets: Any = None) -> None:
+        self.draining.set()
+        for connection in list(self.server_state.connections):
+            cycle = getattr(connection, "cycle", None)
+            if cycle is not None and not cycle.response_complete:
+                cycle.message_event.set()  # its receive() returns; service.upload sees draining
+        await super().shutdown(sockets)
