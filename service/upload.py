@@ -300,8 +300,8 @@ class _Body:
             if self.draining is not None and self.draining.is_set:
                 raise shutting_down()
             message = await self.request.receive()
-            if self.draining is not None and self.draining.is_set:
-                raise shutting_down()
+            if self.draining is not None and self.draining.is_set and message.get("more_body", False):
+                raise shutting_down()  # a body that just ended completely is kept: it is stored at once
             if message["type"] == "http.disconnect":
                 raise ClientDisconnect()
             self.done = not message.get("more_body", False)
