@@ -1,7 +1,10 @@
 """A corpus of hostile files, generated here, each answered with a clear 4xx
 naming the file or (for a valid image without a board) a clear per-image
 rejection in the result; plus the body / file / count limits (413) and file
-names that try to be paths."""
+names that try to be paths. The rest of the hostile-input corpus: configs
+in test_config_hostile.py, wrong board strings and board-less images in
+test_no_board.py, slow headers, empty file names and uploads cut by a
+shutdown in test_connections.py."""
 from __future__ import annotations
 
 import io
