@@ -287,7 +287,9 @@ class PgConnection:
         if raw is None:
             return
         try:
-            if raw.info.transaction_status != psycopg.pq.TransactionStatus.IDLE:
+            # not ACTIVE: a thread interrupted mid-query (worker.watchdog) leaves it so; the pool closes those
+            if raw.info.transaction_status in (psycopg.pq.TransactionStatus.INTRANS,
+                                               psycopg.pq.TransactionStatus.INERROR):
                 raw.rollback()
         except psycopg.Error:
             pass

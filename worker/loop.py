@@ -24,7 +24,7 @@ from store.workers import register_worker, worker_beat, worker_stopped
 from worker.jobs import run_claimed_job
 from worker.lease import LeaseKeeper
 from worker.options import WorkerOptions
-from worker.watchdog import EXIT_STUCK, JobStopped, Watchdog
+from worker.watchdog import EXIT_STUCK, JobStopped, Watchdog, job_max_run_seconds
 
 log = logging.getLogger(__name__)
 
@@ -122,18 +122,13 @@ class Worker:
                 self.stopping.wait(wait)
                 wait = min(60.0, 2 * wait)
 
-    def _max_run_seconds(self, claim: Claim) -> float:
-        """The job's ``config.max_run_seconds``, capped by the worker's limit."""
-        asked = claim.config.get("max_run_seconds") if isinstance(claim.config, dict) else None
-        cap = self.options.max_run_seconds
-        return min(float(asked), cap) if isinstance(asked, int | float) and asked > 0 else cap
-
     def _run_one(self, claim: Claim) -> None:
         log.info("worker %s: job %s attempt %d", self.id, claim.job_id, claim.attempt)
         worker_beat(self.conn, self.id, claim.job_id)
         try:
             with LeaseKeeper(self.db_url, self.id, claim, self.options.lease_seconds), \
-                    Watchdog(self.db_url, claim, self._max_run_seconds(claim), self.options.stop_grace_seconds):
+                    Watchdog(self.db_url, claim, job_max_run_seconds(claim, self.options.max_run_seconds),
+                             self.options.stop_grace_seconds):
                 self._in_job = True
                 try:
                     outcome = run_claimed_job(self.conn, self.blobs, claim,

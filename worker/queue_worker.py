@@ -11,8 +11,17 @@ the same job bodies the local workers run (``worker.jobs``).
 - SIGTERM / SIGINT: stop fetching; jobs in progress are given back
   (``release_job``: queued, attempt not counted) and end at their next
   progress write; procrastinate retries them on another worker.
-- Cancellation: the API marks the row cancelled; the task's lease keeper and
-  progress writes see it and the task ends without writing results.
+- Cancellation and the run-time limit: each task runs under a
+  ``worker.watchdog.Watchdog`` in job-thread mode. A cancelled job (or one
+  past ``max_run_seconds``, then failed with ``timeout``) is interrupted in
+  its own thread at its next Python bytecode; the subset search's pool is
+  killed when no other job of the process uses it. After a timeout the
+  process is replaced (a fresh one for the next job): it stops gracefully
+  (other jobs given back), or, when the job's thread is stuck in native code
+  past the grace period, gives the other jobs back and exits at once. The
+  supervisor (``calsvc serve``) starts a new process; a ``calsvc worker``
+  without one re-executes itself. A retried queue job whose row already
+  failed (``timeout``) is not run again (``claim_job_by_id``: "done").
 - A database outage does not end the process: the worker reconnects with
   back-off (docs/postgresql.md).
 """
@@ -23,6 +32,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import uuid
 from typing import Any
@@ -40,6 +50,7 @@ from store.workers import register_worker, worker_beat, worker_stopped
 from worker.jobs import run_claimed_job
 from worker.lease import LeaseKeeper
 from worker.options import WorkerOptions
+from worker.watchdog import EXIT_STUCK, JobStopped, Watchdog, job_max_run_seconds
 
 log = logging.getLogger(__name__)
 BACKOFF_MAX_S = 10.0
@@ -102,6 +113,7 @@ class QueueWorker:
         self._running: dict[str, Claim] = {}  # job id -> claim, of the tasks running now
         self._released: set[str] = set()
         self._pworker: Any = None
+        self.exit_code = 0
         self._register_tasks()
 
     def _register_tasks(self) -> None:
@@ -127,9 +139,21 @@ class QueueWorker:
                 self._running[job_id] = claim
             try:
                 log.info("worker %s: job %s attempt %d", self.id, job_id, claim.attempt)
-                with LeaseKeeper(self.url, self.id, claim, self.options.lease_seconds):
-                    outcome = run_claimed_job(conn, self.blobs, claim, self.options.progress_min_interval,
-                                              self.options.detect_threads)
+                watchdog = Watchdog(self.url, claim, job_max_run_seconds(claim, self.options.max_run_seconds),
+                                    self.options.stop_grace_seconds, job_thread=True,
+                                    stop_pool=self._stop_pool, on_stuck=lambda: self._on_stuck(job_id))
+                try:
+                    with LeaseKeeper(self.url, self.id, claim, self.options.lease_seconds), watchdog:
+                        outcome = run_claimed_job(conn, self.blobs, claim, self.options.progress_min_interval,
+                                                  self.options.detect_threads)
+                except JobStopped:
+                    watchdog.finish()  # an interruption that landed inside __exit__ skipped it
+                    outcome = watchdog.reason or "stopped"
+                    log.warning("worker %s: job %s stopped (%s)", self.id, job_id, outcome)
+                    if outcome == "timeout":  # a fresh process for the next job
+                        self.exit_code = EXIT_STUCK
+                        threading.Thread(target=self.request_stop, daemon=True).start()
+                    return outcome
             finally:
                 with self._lock:
                     self._running.pop(job_id, None)
@@ -141,6 +165,42 @@ class QueueWorker:
             return outcome
         finally:
             conn.close()
+
+    def _stop_pool(self) -> None:
+        """Kill the subset search's pool for a stopped job, unless another
+        job of this process is running (it may be using the pool)."""
+        from calib.subset.parallel import kill_pool
+
+        with self._lock:
+            alone = len(self._running) <= 1
+        if alone:
+            kill_pool()
+
+    def _on_stuck(self, job_id: str) -> None:
+        """Job ``job_id`` did not leave within the grace period: give the
+        other jobs back, record the stop, and leave (the watchdog exits)."""
+        self.stopping.set()
+        with self._lock:
+            others = [c for j, c in self._running.items() if j != job_id]
+        try:
+            conn = connect(self.url)
+            try:
+                for claim in others:
+                    release_job(conn, claim)
+                worker_stopped(conn, self.id)
+            finally:
+                conn.close()
+        except Exception:  # leaving anyway: their leases expire
+            log.exception("worker %s: could not give jobs back before exiting", self.id)
+        self._leave(EXIT_STUCK)
+
+    def _leave(self, code: int) -> None:
+        """End the process with ``code``. After a timeout a ``calsvc worker``
+        with no supervisor re-executes itself (a fresh process, same command)."""
+        logging.shutdown()
+        if code == EXIT_STUCK and self.options.parent_pid is None:
+            os.execv(sys.executable, [sys.executable, *sys.orig_argv[1:]])
+        os._exit(code)
 
     # ---- the process ------------------------------------------------------
 
@@ -160,9 +220,10 @@ class QueueWorker:
                 loop.close()
         if busy:
             log.info("worker %s: exiting with given-back job threads still unwinding", self.id)
-            logging.shutdown()
-            os._exit(0)
-        return 0
+            self._leave(self.exit_code)
+        if self.exit_code == EXIT_STUCK and self.options.parent_pid is None:
+            self._leave(self.exit_code)
+        return self.exit_code
 
     def request_stop(self) -> None:
         """Stop fetching and give back the jobs in progress."""

@@ -112,7 +112,6 @@ def test_cancel_during_exhaustive_search_stops_the_cpu(stop_server_: Server, dat
         assert wait_done(c, r.json()["id"])["status"] == "succeeded"
 
 
-@pytest.mark.sqlite_only("the procrastinate worker runs jobs in threads: the run-time watchdog is not wired there")
 def test_max_run_seconds_fails_with_timeout_and_replaces_the_worker(stop_server_: Server, datasets) -> None:
     with stop_server_.client() as c:
         (before,) = _live_worker_pids(stop_server_)
