@@ -18,6 +18,7 @@ ratio printed is that bound, not a queue limit (README).
 
     .venv/bin/python bench/bench_scale.py                 # 12 jobs per worker count, both backends
     .venv/bin/python bench/bench_scale.py --jobs 3 --backends postgresql   # smoke
+    .venv/bin/python bench/bench_scale.py --overhead-only                  # part 4 only, with its parts
 PostgreSQL: CALSVC_TEST_PG (default postgresql://postgres@127.0.0.1:5432/postgres);
 the run creates and drops its own database.
 """
@@ -180,9 +181,15 @@ def status_load(cl: Cluster, ids: list[str], stations: int, stop: threading.Even
     return lat
 
 
-def queue_overhead(data_dir: Path, n: int) -> list[float]:
+OVERHEAD_PARTS = ("fetch", "claim", "progress", "terminal", "finish")
+
+
+def queue_overhead(data_dir: Path, n: int) -> dict[str, list[float]]:
     """Seconds per job of claim + one progress write + the terminal write,
-    in this process, on the data dir's backend (no computation)."""
+    in this process, on the data dir's backend (no computation): "total",
+    each part (``OVERHEAD_PARTS``; fetch and finish are procrastinate's, on
+    PostgreSQL only), and "round_trip", a ``SELECT 1`` on the store's
+    connection measured between the jobs (the baseline of the same run)."""
     from store import connect_data_dir, migrate
     from store.db import dialect
     from store.jobs import NewJob, claim_job, claim_job_by_id, create_job, fail_job, set_progress
@@ -202,21 +209,32 @@ def queue_overhead(data_dir: Path, n: int) -> list[float]:
     for _ in range(n):
         create_job(conn, NewJob(mode="mono", input_kind="images", config={"board": BOARD}, inputs=[]))
     pw = qconn.execute("SELECT worker_id FROM procrastinate_register_worker_v1()").fetchone()[0] if pg else None
-    out: list[float] = []
+    out: dict[str, list[float]] = {k: [] for k in ("total", "round_trip", *OVERHEAD_PARTS)}
     for _ in range(n):
-        t0 = time.perf_counter()
+        t = [time.perf_counter()]
         if pg:
             qj = qconn.execute("SELECT id, args FROM procrastinate_fetch_job_v2(ARRAY[%s]::varchar[], %s)",
                                (QUEUE, pw)).fetchone()
+            t.append(time.perf_counter())
             claim = claim_job_by_id(conn, qj[1]["job_id"], "bench", 30.0)
         else:
+            t.append(time.perf_counter())
             claim = claim_job(conn, "bench", 30.0)
+        t.append(time.perf_counter())
         assert claim is not None and not isinstance(claim, str)
         set_progress(conn, claim, "detect", 1, 4)
+        t.append(time.perf_counter())
         fail_job(conn, claim, "bench", "queue overhead run")
+        t.append(time.perf_counter())
         if pg:
             qconn.execute("SELECT procrastinate_finish_job_v1(%s, 'succeeded', true)", (qj[0],))
-        out.append(time.perf_counter() - t0)
+        t.append(time.perf_counter())
+        out["total"].append(t[-1] - t[0])
+        for k, a, b in zip(OVERHEAD_PARTS, t[:-1], t[1:], strict=True):
+            out[k].append(b - a)
+        r0 = time.perf_counter()
+        conn.execute("SELECT 1").fetchone()
+        out["round_trip"].append(time.perf_counter() - r0)
     conn.close()
     if pg:
         qconn.close()
@@ -240,8 +258,12 @@ def run_backend(backend: str, args: argparse.Namespace, root: Path) -> dict:
     out: dict = {"backend": backend}
     try:
         overhead = queue_overhead(root / f"{backend}-overhead", args.overhead_jobs)
-        out["queue_overhead_ms_p50"] = 1000 * pct(overhead, 50)
-        out["queue_overhead_ms_p99"] = 1000 * pct(overhead, 99)
+        out["queue_overhead_ms_p50"] = 1000 * pct(overhead["total"], 50)
+        out["queue_overhead_ms_p99"] = 1000 * pct(overhead["total"], 99)
+        for part in (*OVERHEAD_PARTS, "round_trip"):
+            out[f"overhead_{part}_ms_p50"] = 1000 * pct(overhead[part], 50)
+        if args.overhead_only:
+            return out
         cl = Cluster(root / backend, env)
         try:
             with cl.client() as c:
@@ -290,7 +312,8 @@ def run_backend(backend: str, args: argparse.Namespace, root: Path) -> dict:
             close_pools()
             with psycopg.connect(PG_ADMIN, autocommit=True) as c:
                 c.execute(f"DROP DATABASE IF EXISTS {dbname} WITH (FORCE)")
-    out["ratio_3w_1w"] = out["jobs_per_hour_3w"] / out["jobs_per_hour_1w"]
+    if "jobs_per_hour_1w" in out:
+        out["ratio_3w_1w"] = out["jobs_per_hour_3w"] / out["jobs_per_hour_1w"]
     return out
 
 
@@ -301,6 +324,7 @@ def main() -> int:
     p.add_argument("--overhead-jobs", type=int, default=200)
     p.add_argument("--stations", type=int, default=20)
     p.add_argument("--backends", default="sqlite,postgresql")
+    p.add_argument("--overhead-only", action="store_true", help="only the queue overhead (part 4)")
     args = p.parse_args()
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp:
@@ -310,7 +334,9 @@ def main() -> int:
           f"{os.getloadavg()[0]:.1f}")
     keys = ["jobs_per_hour_1w", "jobs_per_hour_2w", "jobs_per_hour_3w", "ratio_3w_1w", "submit_to_claimed_ms_p50",
             "submit_to_claimed_ms_p99", "status_ms_p50", "status_ms_p99", "status_requests",
-            "queue_overhead_ms_p50", "queue_overhead_ms_p99"]
+            "queue_overhead_ms_p50", "queue_overhead_ms_p99",
+            *(f"overhead_{part}_ms_p50" for part in (*OVERHEAD_PARTS, "round_trip"))]
+    keys = [k for k in keys if all(k in r for r in results)]
     print(f"{'':28s}" + "".join(f"{r['backend']:>14s}" for r in results))
     for key in keys:
         print(f"{key:28s}" + "".join(f"{r[key]:14.1f}" for r in results))

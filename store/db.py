@@ -181,6 +181,53 @@ def begin(conn: Conn, *, durable: bool = True) -> None:
             time.sleep(0.05)
 
 
+class BatchResult:
+    """What one statement of :func:`write_batch` returned: ``rowcount`` and ``rows``."""
+
+    def __init__(self, rowcount: int, rows: list[Any]) -> None:
+        self.rowcount, self.rows = rowcount, rows
+
+    def fetchone(self) -> Any:
+        return self.rows[0] if self.rows else None
+
+
+def write_batch(conn: Conn, statements: Sequence[tuple[str, Sequence[Any]]], *,
+                durable: bool = True) -> list[BatchResult]:
+    """``statements`` ((sql, parameters) pairs) as one write transaction, as
+    :func:`write_tx` would run them (the write lock first, all or nothing),
+    and what each returned. On PostgreSQL they are sent in one round trip
+    (psycopg's pipeline mode) instead of one per statement: a statement
+    cannot depend on a Python look at an earlier one's result, so say such
+    conditions in SQL (``WHERE EXISTS``). The hot writes of a job (claim,
+    progress, heartbeat, terminal status) use it (docs/postgresql.md)."""
+    if not isinstance(conn, PgConnection) or not psycopg.Pipeline.is_supported():
+        with write_tx(conn, durable=durable):
+            out = []
+            for sql, params in statements:
+                cur = conn.execute(sql, params)
+                out.append(BatchResult(cur.rowcount, cur.fetchall()))
+            return out
+    raw = conn.raw
+    try:
+        with raw.pipeline():
+            raw.execute("BEGIN")
+            if not durable:
+                raw.execute("SET LOCAL synchronous_commit TO off")
+            raw.execute(f"SELECT pg_advisory_xact_lock({WRITE_LOCK_KEY})")
+            curs = [raw.execute(translate(sql), tuple(params)) if params else raw.execute(sql)
+                    for sql, params in statements]
+            raw.execute("COMMIT")
+        return [BatchResult(c.rowcount, c.fetchall() if c.description else []) for c in curs]
+    except BaseException:
+        try:
+            if raw.info.transaction_status in (psycopg.pq.TransactionStatus.INTRANS,
+                                               psycopg.pq.TransactionStatus.INERROR):
+                raw.rollback()
+        except psycopg.Error:  # a broken connection: the pool discards it; the first error is the one to see
+            pass
+        raise
+
+
 def rollback_if_open(conn: Conn) -> None:
     """Roll back a transaction left open by an interrupted write."""
     if conn.in_transaction:

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from store.db import Conn, write_tx
+from store.db import Conn, write_batch, write_tx
 from store.queue import defer
 
 TERMINAL = ("succeeded", "failed", "cancelled")
@@ -335,6 +335,11 @@ def claim_job_by_id(conn: Conn, job_id: str, worker_id: str, lease_seconds: floa
     "exhausted" (a stalled job that used ``max_attempts``: failed now with
     ``worker_lost``)."""
     now = time.time() if now is None else now
+    # the common case, a queued job, in one round trip; anything else is looked at below
+    (fast,) = write_batch(conn, [(_CLAIM_BY_ID + " AND status = 'queued'" + _CLAIM_RETURNING,
+                                  (worker_id, now + lease_seconds, now, now, job_id))], durable=False)
+    if fast.rows:
+        return _claim_of(fast.rows[0], worker_id)
     with write_tx(conn, durable=False):
         row = conn.execute("SELECT status, attempts, max_attempts, lease_expires_at FROM jobs WHERE id = ?",
                            (job_id,)).fetchone()
@@ -350,12 +355,18 @@ def claim_job_by_id(conn: Conn, job_id: str, worker_id: str, lease_seconds: floa
                     " worker_id = NULL, lease_expires_at = NULL, finished_at = ?, updated_at = ? WHERE id = ?",
                     (now, now, job_id))
                 return "exhausted"
-        row = conn.execute(
-            "UPDATE jobs SET status = 'running', worker_id = ?, attempts = attempts + 1,"
-            " lease_expires_at = ?, started_at = COALESCE(started_at, ?), updated_at = ?,"
-            " error_code = NULL, error_message = NULL, error_detail = NULL"
-            " WHERE id = ? RETURNING id, attempts, mode, input_kind, config, kind, parent_id",
-            (worker_id, now + lease_seconds, now, now, job_id)).fetchone()
+        row = conn.execute(_CLAIM_BY_ID + _CLAIM_RETURNING,
+                           (worker_id, now + lease_seconds, now, now, job_id)).fetchone()
+    return _claim_of(row, worker_id)
+
+
+_CLAIM_BY_ID = ("UPDATE jobs SET status = 'running', worker_id = ?, attempts = attempts + 1,"
+                " lease_expires_at = ?, started_at = COALESCE(started_at, ?), updated_at = ?,"
+                " error_code = NULL, error_message = NULL, error_detail = NULL WHERE id = ?")
+_CLAIM_RETURNING = " RETURNING id, attempts, mode, input_kind, config, kind, parent_id"
+
+
+def _claim_of(row: Any, worker_id: str) -> Claim:
     return Claim(row["id"], worker_id, row["attempts"], row["mode"], row["input_kind"],
                  json.loads(row["config"]), row["kind"], row["parent_id"])
 
@@ -366,9 +377,9 @@ OWNED_BY_CLAIM = "id = ? AND worker_id = ? AND attempts = ? AND status = 'runnin
 def heartbeat(conn: Conn, claim: Claim, lease_seconds: float, now: float | None = None) -> bool:
     """Extend the lease; False when the job is no longer ours."""
     now = time.time() if now is None else now
-    with write_tx(conn, durable=False):
-        cur = conn.execute(f"UPDATE jobs SET lease_expires_at = ? WHERE {OWNED_BY_CLAIM}",
-                           (now + lease_seconds, claim.job_id, claim.worker_id, claim.attempt))
+    (cur,) = write_batch(conn, [(f"UPDATE jobs SET lease_expires_at = ? WHERE {OWNED_BY_CLAIM}",
+                                 (now + lease_seconds, claim.job_id, claim.worker_id, claim.attempt))],
+                         durable=False)
     return cur.rowcount == 1
 
 
@@ -376,15 +387,14 @@ def set_progress(conn: Conn, claim: Claim, stage: str, done: int, total: int,
                  now: float | None = None) -> bool:
     """Record progress on the job row and append a progress row."""
     now = time.time() if now is None else now
-    with write_tx(conn, durable=False):
-        cur = conn.execute(
-            f"UPDATE jobs SET progress_stage = ?, progress_done = ?, progress_total = ?, updated_at = ?"
-            f" WHERE {OWNED_BY_CLAIM}", (stage, done, total, now, claim.job_id, claim.worker_id, claim.attempt))
-        if cur.rowcount != 1:
-            return False
-        conn.execute("INSERT INTO job_progress (job_id, attempt, stage, done, total, at) VALUES (?, ?, ?, ?, ?, ?)",
-                     (claim.job_id, claim.attempt, stage, done, total, now))
-    return True
+    owned = (claim.job_id, claim.worker_id, claim.attempt)
+    cur, _ = write_batch(conn, [
+        (f"UPDATE jobs SET progress_stage = ?, progress_done = ?, progress_total = ?, updated_at = ?"
+         f" WHERE {OWNED_BY_CLAIM}", (stage, done, total, now, *owned)),
+        ("INSERT INTO job_progress (job_id, attempt, stage, done, total, at) SELECT ?, ?, ?, ?, ?, ?"
+         f" WHERE EXISTS (SELECT 1 FROM jobs WHERE {OWNED_BY_CLAIM})",
+         (claim.job_id, claim.attempt, stage, done, total, now, *owned))], durable=False)
+    return cur.rowcount == 1
 
 
 def still_owned(conn: Conn, claim: Claim) -> bool:
@@ -398,12 +408,10 @@ def still_owned(conn: Conn, claim: Claim) -> bool:
 def fail_job(conn: Conn, claim: Claim, code: str, message: str, detail: Any = None,
              now: float | None = None) -> bool:
     now = time.time() if now is None else now
-    with write_tx(conn):
-        cur = conn.execute(
-            f"UPDATE jobs SET status = 'failed', error_code = ?, error_message = ?, error_detail = ?,"
-            f" lease_expires_at = NULL, finished_at = ?, updated_at = ? WHERE {OWNED_BY_CLAIM}",
-            (code, message, json.dumps(detail, default=str), now, now,
-             claim.job_id, claim.worker_id, claim.attempt))
+    (cur,) = write_batch(conn, [(
+        f"UPDATE jobs SET status = 'failed', error_code = ?, error_message = ?, error_detail = ?,"
+        f" lease_expires_at = NULL, finished_at = ?, updated_at = ? WHERE {OWNED_BY_CLAIM}",
+        (code, message, json.dumps(detail, default=str), now, now, claim.job_id, claim.worker_id, claim.attempt))])
     return cur.rowcount == 1
 
 
