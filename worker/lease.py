@@ -6,6 +6,7 @@ import logging
 import threading
 
 from store import connect
+from store.db import Conn, OperationalError
 from store.jobs import Claim, heartbeat
 from store.workers import worker_beat
 
@@ -30,15 +31,30 @@ class LeaseKeeper:
         self._thread.join(timeout=self.lease_seconds)
 
     def _run(self) -> None:
-        conn = connect(self.db_url)  # own connection: connections are not for sharing across threads
+        conn: Conn | None = None  # own connection: connections are not for sharing across threads
         try:
             while not self._stop.wait(self.lease_seconds / 3):
                 try:
+                    conn = conn or connect(self.db_url)
                     if not heartbeat(conn, self.claim, self.lease_seconds):
                         self.lost.set()
                         return
                     worker_beat(conn, self.worker_id, self.claim.job_id)
-                except Exception:  # a busy database must not kill the heartbeat
-                    log.exception("heartbeat failed")
+                except Exception as e:  # noqa: BLE001 -- a busy or lost database must not kill the heartbeat
+                    log.warning("heartbeat failed: %s", str(e).strip().splitlines()[0] if str(e).strip() else e)
+                    conn = drop_if_broken(conn, e)
         finally:
+            if conn is not None:
+                conn.close()
+
+
+def drop_if_broken(conn: Conn | None, error: Exception) -> Conn | None:
+    """After ``error``: None (closed; the next use connects again) if it was
+    the connection's (the database went away), else ``conn``."""
+    if conn is not None and isinstance(error, OperationalError):
+        try:
             conn.close()
+        except Exception:  # noqa: BLE001 -- already unusable
+            pass
+        return None
+    return conn

@@ -127,6 +127,17 @@ class QueueWorker:
         """Run job ``job_id`` (a thread of this process). Returns the outcome."""
         if self.stopping.is_set():
             raise JobReleased(job_id)
+        try:
+            return self._run_task(job_id)
+        except OperationalError as e:
+            # the database went away mid-task: the row is left running with a lease that expires;
+            # retried a lease later, the task claims it again (or finds it done)
+            log.warning("worker %s: job %s: database error (%s); retrying in %.0f s", self.id, job_id,
+                        str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__,
+                        self.options.lease_seconds + 1)
+            raise JobBusy(job_id) from e
+
+    def _run_task(self, job_id: str) -> str:
         conn = connect(self.url)
         try:
             claim = claim_job_by_id(conn, job_id, self.id, self.options.lease_seconds)

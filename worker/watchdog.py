@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable
 
 from store import connect
+from store.db import Conn
 from store.jobs import Claim, fail_job, still_owned
 
 log = logging.getLogger(__name__)
@@ -105,10 +106,13 @@ class Watchdog:
             raise JobStopped(self.reason)
 
     def _run(self) -> None:
-        conn = connect(self.db_url)
+        from worker.lease import drop_if_broken
+
+        conn: Conn | None = None
         try:
             while not self._done.wait(self.check_seconds):
                 try:
+                    conn = conn or connect(self.db_url)
                     if time.monotonic() - self._t0 > self.max_run_seconds:
                         fail_job(conn, self.claim, "timeout", f"the job ran longer than its limit of "
                                  f"{self.max_run_seconds:g} s and was stopped",
@@ -118,10 +122,12 @@ class Watchdog:
                     if not still_owned(conn, self.claim):
                         self._stop("cancelled")
                         return
-                except Exception:  # a busy database must not end the watchdog
-                    log.exception("watchdog check failed")
+                except Exception as e:  # noqa: BLE001 -- a busy or lost database must not end the watchdog
+                    log.warning("watchdog check failed: %s", str(e).strip().splitlines()[0] if str(e).strip() else e)
+                    conn = drop_if_broken(conn, e)
         finally:
-            conn.close()
+            if conn is not None:
+                conn.close()
 
     def _interrupt(self) -> None:
         if self._main is not None:

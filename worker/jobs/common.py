@@ -19,7 +19,7 @@ from calib.io.images import decode_gray
 from calib.pipeline import PipelineResult
 from calib.types import ImageInput, ViewObservation
 from store.blobs import BlobStore
-from store.db import Conn
+from store.db import Conn, OperationalError
 from store.followups import FollowupInfo, followup_info
 from store.jobs import Claim, JobInput, JobRecord, fail_job, get_job, set_progress
 from store.results import ResultSet, StoredResult, get_result
@@ -65,11 +65,16 @@ def run_to_terminal(conn: Conn, claim: Claim, body: Callable[[], Callable[[], bo
     step (a callable writing the results in one transaction, False when the
     claim no longer owns the job). CalibError -> failed with its code;
     ValueError from the computation -> failed ``invalid_input``; anything
-    else -> ``internal_error`` with the traceback logged; LeaseLost -> lost."""
+    else -> ``internal_error`` with the traceback logged; LeaseLost -> lost;
+    a database OperationalError is raised to the worker (docs/postgresql.md)."""
     try:
         commit = body()
     except LeaseLost:
         return "lost"
+    except OperationalError:
+        # the database went away (an outage, a terminated connection): not the job's failure, and it
+        # could not be recorded anyway; the worker retries the job once the database answers again
+        raise
     except CalibError as e:
         return "failed" if fail_job(conn, claim, e.code, e.message, e.detail) else "lost"
     except Exception as e:  # noqa: BLE001 - any other failure is ours: recorded as internal_error
