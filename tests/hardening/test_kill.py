@@ -225,7 +225,9 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
     def killer() -> None:
         try:
             while workers.kills < MAX_KILLS and not stop.wait(rng.uniform(*KILL_EVERY_S)):
-                workers.kill_one(rng)
+                # no worker holds a job right now (all restarting): look again soon, so all 8 land
+                while not workers.kill_one(rng) and not stop.wait(0.2):
+                    pass
         except BaseException as e:  # noqa: BLE001 - surfaced by the main thread
             errors.append(e)
 
@@ -261,7 +263,7 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
         workers.kill_all()
     elapsed = time.monotonic() - t0
     assert not errors, errors
-    assert workers.kills >= 6, workers.kills
+    assert workers.kills == MAX_KILLS, workers.kills  # the acceptance's 8 worker SIGKILLs, all mid-job
     jobs = _check_store(data, set(ids.values()))
     assert [j["status"] for j in jobs].count("succeeded") == N_JOBS, [(j["id"], j["error_code"]) for j in jobs]
     assert sum(j["attempts"] for j in jobs) > N_JOBS  # some jobs really were interrupted and redone

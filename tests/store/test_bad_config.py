@@ -1,6 +1,6 @@
 """Bad database configuration is a clear error at start (exit 2, one line
 saying what is wrong) and writes nothing: an unreachable or malformed
-CALSVC_DATABASE_URL, a database that does not exist, a database at an older
+CALSVC_DATABASE_URL, a user the server does not know, a database that does not exist, a database at an older
 schema than the code (for `calsvc serve`, `worker`, `keys`)."""
 from __future__ import annotations
 
@@ -27,6 +27,8 @@ def _run(args: list[str], url: str, cwd: Path, timeout: float = 120) -> subproce
 @pytest.mark.parametrize("url, says", [
     ("postgresql://postgres@127.0.0.1:1/calsvc", "cannot connect to postgresql://postgres@127.0.0.1:1/calsvc"),
     ("mysql://root@127.0.0.1/calsvc", "must be sqlite:// or postgresql://"),
+    # the right server, a wrong user: the server's own reason, said at start
+    ("postgresql://calsvc_no_such_role@127.0.0.1:5432/postgres", 'role "calsvc_no_such_role" does not exist'),
 ])
 def test_unreachable_or_malformed_url(tmp_path: Path, url: str, says: str) -> None:
     for cmd in (["migrate"], ["worker"], ["keys", "list"]):
