@@ -208,6 +208,8 @@ class QueueWorker:
     def _leave(self, code: int) -> None:
         """End the process with ``code``. After a timeout a ``calsvc worker``
         with no supervisor re-executes itself (a fresh process, same command)."""
+        if code == EXIT_STUCK and self.options.parent_pid is None:
+            log.warning("worker %s: re-executing (a fresh process after a timed-out job)", self.id)
         logging.shutdown()
         if code == EXIT_STUCK and self.options.parent_pid is None:
             os.execv(sys.executable, [sys.executable, *sys.orig_argv[1:]])

@@ -139,3 +139,36 @@ def test_supervisor_restarts_dead_worker(tmp_path: Path) -> None:
     finally:
         sup.stop()
     assert sup.pids() == []
+
+
+def test_timeout_gives_a_lone_calsvc_worker_a_fresh_process(tmp_path: Path, datasets: Path) -> None:
+    """A job past its ``max_run_seconds`` fails with ``timeout`` and the
+    `calsvc worker` that ran it does not go on in the same process image:
+    on SQLite it exits 75 (its service manager starts it again); the
+    procrastinate worker, with no supervisor above it, re-executes itself
+    (same pid, a new process image) and runs the next job."""
+    data = tmp_path / "data"
+    long = _make_job(data, datasets, 13, subset={"method": "exhaustive", "n_min": 3}, max_run_seconds=1)
+    log = tmp_path / "w.log"
+    p = _worker(data, log)
+    try:
+        job = _wait(lambda: (j := _job(data, long)).terminal and j, 120, "the long job to time out")
+        assert job.status == "failed" and job.error_code == "timeout", (job.error_code, job.error_message)
+        conn, _ = open_data_dir(data, apply_migrations=False)
+        try:
+            pg = dialect(conn) == "postgresql"
+        finally:
+            conn.close()
+        if not pg:
+            assert p.wait(timeout=30) == 75, log.read_text()[-3000:]
+            return
+        _wait(lambda: log.read_text().count("Starting worker on queues") >= 2, 60, "the worker to re-execute")
+        assert p.poll() is None, log.read_text()[-3000:]
+        nxt = _make_job(data, datasets, 5)
+        job = _wait(lambda: (j := _job(data, nxt)).terminal and j, 120, "the next job")
+        assert job.status == "succeeded", (job.error_code, job.error_message)
+        assert _job(data, long).attempts == 1  # the timed-out job was not run again after the restart
+    finally:
+        if p.poll() is None:
+            p.terminate()
+            p.wait(timeout=30)
