@@ -210,7 +210,7 @@ def _check_store(data: Path, expected_ids: set[str]) -> list[Any]:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(420)
+@pytest.mark.timeout(480)
 def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
     token = create_key(data, "submit,read", "kill-station")
@@ -252,7 +252,7 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
             if errors:
                 raise errors[0]
 
-        _wait_all_terminal(data, list(ids.values()), 300, killer_ok)
+        _wait_all_terminal(data, list(ids.values()), 360, killer_ok)  # PostgreSQL: 10 s stalled wait per kill
     except BaseException:
         for s in servers:
             s.proc.kill()
