@@ -380,7 +380,7 @@ def _pool(url: str) -> Any:
             if schema is not None:
                 c.execute(f"SET search_path TO {schema}")
 
-        pool = ConnectionPool(conninfo, min_size=1, max_size=PG_POOL_MAX, open=False, configure=configure,
+        pool = ConnectionPool(conninfo, min_size=1, max_size=_pool_max, open=False, configure=configure,
                               kwargs={"autocommit": True, "row_factory": _row_factory,
                                       "connect_timeout": int(PG_CONNECT_TIMEOUT_S)},
                               timeout=60.0, name="calsvc")
@@ -410,6 +410,22 @@ def _create_schema(conninfo: str, schema: str, url: str) -> None:
                 pass
     except psycopg.OperationalError as e:
         raise DatabaseConfigError(f"cannot connect to {redact(url)}: {str(e).strip()}") from None
+
+
+_pool_max = PG_POOL_MAX
+
+
+def reserve_pool_size(n: int) -> None:
+    """Let every PostgreSQL pool of this process hold at least ``n``
+    connections (``CALSVC_DATABASE_POOL_SIZE`` is the default): a worker
+    running N jobs at once holds three per job (the job, its lease keeper,
+    its watchdog) plus its own."""
+    global _pool_max
+    with _pools_lock:
+        _pool_max = max(_pool_max, n)
+        for p in _pools.values():
+            if p.max_size < _pool_max:
+                p.resize(min_size=p.min_size, max_size=_pool_max)
 
 
 def close_pools() -> None:

@@ -42,7 +42,7 @@ import procrastinate.worker
 from procrastinate.retry import BaseRetryStrategy, RetryDecision
 
 from store import blob_dir, connect, database_url
-from store.db import OperationalError, pg_conninfo
+from store.db import OperationalError, pg_conninfo, reserve_pool_size
 from store.jobs import Claim, claim_job_by_id, job_status, release_job
 from store.migrate import check_schema
 from store.queue import QUEUE, TASKS
@@ -96,6 +96,7 @@ class QueueWorker:
         self.options, self.concurrency = options, concurrency
         self.url = database_url(options.data_dir)
         self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        reserve_pool_size(3 * concurrency + 2)  # per job: the task, its lease keeper, its watchdog
         conn = connect(self.url)
         try:
             check_schema(conn)  # a worker never migrates: an older schema is an error at start
