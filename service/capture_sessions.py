@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -34,11 +35,13 @@ class SessionRegistry:
         with self._guard:
             return self._locks.setdefault(session_id, threading.Lock())
 
-    def solver(self, row: SessionRow, frames: list[FrameRow]) -> CaptureSession:
+    def solver(self, row: SessionRow, load_frames: Callable[[], list[FrameRow]]) -> CaptureSession:
         """The live solver of ``row`` (caller holds its lock): cached, or
-        rebuilt from its stored frames."""
+        rebuilt from its stored frames (``load_frames()``, read only then:
+        a cached solver's frame answer does not re-read every held view)."""
         s = self._live.get(row.id)
         if s is None:
+            frames = load_frames()
             s = new_solver(row.config, row.options)
             ncam = len(s.cameras)
             views: list[list[ViewObservation]] = [[] for _ in range(ncam)]

@@ -33,6 +33,8 @@ from calib.quality.gates import DEFAULT_GATES
 from calib.types import CameraSolution, ViewObservation
 
 MIN_SOLVE_VIEWS = 3
+# the live state's uncertainty map (nx, ny); the job's assessment uses 60 x 40
+LIVE_GRID = (30, 20)
 
 # rejection reasons (the frame answer's ``reason``)
 NO_BOARD = "no_board"
@@ -135,7 +137,10 @@ class CaptureCamera:
                                   seed=self.config.seed)
         t1 = time.perf_counter()
         self.solution = sol
-        self.quality, self.extras = assess_camera(sol, self.views, self.board, self.config, guidance=False)
+        gates = self.config.gates or DEFAULT_GATES
+        # the live state skips what its gates do not ask for (module docstring)
+        self.quality, self.extras = assess_camera(sol, self.views, self.board, self.config, guidance=False,
+                                                  valid_region="valid_roi_fraction" in gates, grid=LIVE_GRID)
         t2 = time.perf_counter()
         self.timings_ms.update(solve=1e3 * (t1 - t0), assess=1e3 * (t2 - t1))
 
@@ -148,8 +153,10 @@ class CaptureCamera:
         for v in self.views:
             rt = prev.rt_cam_board.get(v.name)
             rts.append(np.asarray(rt, float) if rt is not None else self._pnp(v, prev))
+        warp = prev.extra.get("calobject_warp_m")
         inputs, weights = refine_mrcal(self.views, self.board, self.imagersize, prev.intrinsics, np.array(rts),
-                                       [prev.lensmodel], seed=self.config.seed)
+                                       [prev.lensmodel], seed=self.config.seed,
+                                       calobject_warp0=None if warp is None else np.array(warp, float))
         sol = solution_from_inputs(inputs, weights, self.views, self.board, self.imagersize)
         sol.extra["optimization_inputs"] = inputs  # spares assess_camera decoding the model's copy
         return sol

@@ -358,6 +358,7 @@ def refine_mrcal(
     *,
     optimize_calobject_warp: bool = True,
     seed: int = 0,
+    calobject_warp0: np.ndarray | None = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Solve one camera from a given seed through a ladder of OpenCV-family
     lens models (e.g. PINHOLE -> OPENCV4 -> OPENCV8), each step seeded by
@@ -366,7 +367,10 @@ def refine_mrcal(
     as in the staged solve.
 
     views: usable views; intrinsics0: any OpenCV-family intrinsics (fx, fy,
-    cx, cy, ...); rt_cam_board0: (Nviews, 6) board poses.
+    cx, cy, ...); rt_cam_board0: (Nviews, 6) board poses;
+    calobject_warp0: (2,) m, a warp already solved (a warm start): the last
+    step then solves the warp with everything else in one optimisation
+    instead of two.
     Returns (optimization_inputs, weights before the solve (Nviews, rows,
     cols)). Raises SolveError.
     """
@@ -402,8 +406,12 @@ def refine_mrcal(
                 imagepaths=[v.name for v in views],
                 verbose=False,
             )
+            warm_warp = last and optimize_calobject_warp and calobject_warp0 is not None
+            if warm_warp:
+                inputs["calobject_warp"] = np.array(calobject_warp0, dtype=np.float64).reshape(2)
+                inputs["do_optimize_calobject_warp"] = True
             mrcal.optimize(**inputs)
-            if last and optimize_calobject_warp:
+            if last and optimize_calobject_warp and not warm_warp:
                 inputs["calobject_warp"] = np.zeros((2,))
                 inputs["do_optimize_calobject_warp"] = True
                 mrcal.optimize(**inputs)

@@ -57,7 +57,7 @@ from calib.quality.guidance import next_view
 from calib.quality.prediction import mpe, prediction_surface, student_beta
 from calib.quality.solve_verdict import apply_solve_checks
 from calib.quality.uncertainty import build_context, grid_stats, uncertainty_grid
-from calib.quality.valid_region import compute_valid_region, describe_region, valid_roi_fraction
+from calib.quality.valid_region import ValidRegion, compute_valid_region, describe_region, valid_roi_fraction
 from calib.roi import check_roi_fits, describe_roi, roi_dict, roi_mask
 from calib.types import CameraSolution, ViewObservation
 
@@ -71,14 +71,18 @@ def median_board_distance(solution: CameraSolution, board: BoardSpec) -> float |
 
 
 def assess_camera(solution: CameraSolution, observations: list[ViewObservation], board: BoardSpec,
-                  config: CalibrationConfig, *, guidance: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+                  config: CalibrationConfig, *, guidance: bool = True, valid_region: bool = True,
+                  grid: tuple[int, int] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """Quality figures and verdict of one calibrated camera (module docstring).
 
     Side effect: the valid-intrinsics region is set on ``solution.model``
     (when computed), so every .cameramodel written from it carries it.
     Raises ConfigError when the ROI does not fit the image (a polygon).
     guidance=False skips the next-view ranking (a caller ranking its own
-    candidates from extras["uncertainty_context"])."""
+    candidates from extras["uncertainty_context"]). valid_region=False skips
+    mrcal's valid-intrinsics region (the costliest part: a live capture state
+    whose gates do not ask for ``valid_roi_fraction``); grid (nx, ny): the
+    uncertainty map's grid instead of its default 60 x 40."""
     gates = dict(config.gates) if config.gates else dict(DEFAULT_GATES)
     # the prediction band's level (the MPE is its half-width); the alpha gate's
     # threshold is the chi2 test's significance level, a separate figure
@@ -111,8 +115,9 @@ def assess_camera(solution: CameraSolution, observations: list[ViewObservation],
     if ctx is not None:
         # the input-noise level propagated into the uncertainty map is the same
         # sigma the fit statistics use (prior when configured, else estimated)
-        u_wd, qg = uncertainty_grid(ctx, fit.sigma_px, wd)
-        u_inf, _ = uncertainty_grid(ctx, fit.sigma_px, None)
+        gx, gy = grid or (60, 40)
+        u_wd, qg = uncertainty_grid(ctx, fit.sigma_px, wd, gx, gy)
+        u_inf, _ = uncertainty_grid(ctx, fit.sigma_px, None, gx, gy)
         mask_u = roi_mask(roi, size, qg)
         unc_doc = {"working_distance": grid_stats(u_wd, mask_u), "infinity": grid_stats(u_inf, mask_u)}
         surf, qp = prediction_surface(ctx, fit.s2_px2, fit.nu, wd, alpha)
@@ -130,7 +135,8 @@ def assess_camera(solution: CameraSolution, observations: list[ViewObservation],
             nv = {"available": False, "reason": "not asked for"}
         extras["uncertainty_context"] = ctx  # for callers ranking their own what-if views
 
-    region = compute_valid_region(solution.model, oi)
+    region = (compute_valid_region(solution.model, oi) if valid_region
+              else ValidRegion(None, None, None, "not computed (a live capture state whose gates do not ask for it)"))
     if region.contour_px is not None and solution.model is not None:
         solution.model.valid_intrinsics_region(region.contour_px)
         extras["valid_intrinsics_region_px"] = region.contour_px

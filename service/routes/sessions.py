@@ -178,7 +178,7 @@ def _process_frame(settings: Settings, blobs: BlobStore, reg: SessionRegistry, s
                 raise ApiError(429, "too_many_frames", f"session {session_id!r} has received the most frames "
                                f"a session may ({settings.session_max_frames})",
                                {"max_frames": settings.session_max_frames})
-            solver = reg.solver(row, session_frames(conn, session_id))
+            solver = reg.solver(row, lambda: session_frames(conn, session_id))
             for ci, g in enumerate(grays):
                 size = (int(g.shape[1]), int(g.shape[0]))
                 want = solver.frame_sizes[ci]

@@ -78,6 +78,39 @@ def test_warm_incremental_solve_matches_cold_solve() -> None:
     assert abs(warm.intrinsics[0] / true[0] - 1) < 0.01
 
 
+def test_live_assessment_agrees_with_the_jobs() -> None:
+    """The live state's cheaper assessment (coarser uncertainty grid, no
+    valid-intrinsics region unless a gate asks for it) gives the job's
+    MPE exactly and its uncertainty maximum to within a few %."""
+    from calib.quality.assess import assess_camera
+
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 10, seed=6, noise_px=0.2)
+    cfg = CalibrationConfig(board=BOARD, subset={"method": "none"})
+    s = CaptureSession(cfg)
+    for v in views:
+        s.add_views([v])
+    cam = s.cameras[0]
+    assert cam.quality is not None and cam.solution is not None and cam.views
+    full, _ = assess_camera(cam.solution, cam.views, board, cfg)
+    live = cam.quality
+    assert live["mpe_px"] == pytest.approx(full["mpe_px"], rel=1e-9)
+    u_live = live["uncertainty_px"]["working_distance"]["max"]
+    u_full = full["uncertainty_px"]["working_distance"]["max"]
+    assert u_live == pytest.approx(u_full, rel=0.05)
+    assert live["valid_intrinsics_region"]["contour_px"] is None
+    assert full["valid_intrinsics_region"]["contour_px"] is not None
+    assert live["verdict"]["pass"] == full["verdict"]["pass"]
+    # a gate on the valid region: the live state computes it
+    s2 = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"},
+                                          gates={"mpe_px": 1.5, "valid_roi_fraction": 0.5}))
+    for v in views:
+        s2.add_views([v])
+    q2 = s2.cameras[0].quality
+    assert q2 is not None and q2["valid_intrinsics_region"]["contour_px"] is not None
+
+
 def test_next_pose_fits_the_image_and_is_new() -> None:
     board = parse_board(BOARD)
     model = truth_model("LENSMODEL_OPENCV4", (640, 480))
