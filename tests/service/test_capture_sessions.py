@@ -181,22 +181,99 @@ def test_stereo_pair_accepted(server: Server, datasets: Path) -> None:
         assert a["accepted"] is True and a["state"]["views"] == 1 and len(a["state"]["cameras"]) == 2
 
 
+def stereo_frame(c: httpx.Client, sid: str, left: Path, right: Path) -> httpx.Response:
+    return c.post(f"/api/v1/sessions/{sid}/frames",
+                  files=[("cam0", (left.name, left.read_bytes(), "image/jpeg")),
+                         ("cam1", (right.name, right.read_bytes(), "image/jpeg"))])
+
+
+def test_stereo_session_to_a_stereo_job_of_exactly_the_accepted_pairs(server: Server, datasets: Path,
+                                                                     tmp_path: Path) -> None:
+    """Real pairs streamed until both cameras are done (a repeated pair is
+    refused as too close, a right image of another size is 422); finish
+    gives a succeeded stereo job whose inputs are exactly the accepted
+    pairs, in order, both cameras."""
+    import cv2
+
+    d = datasets / "opencv_samples_stereo_9x6"
+    lefts = sorted(d.glob("left*.jpg"))
+    pairs = [(p, d / p.name.replace("left", "right")) for p in lefts]
+    assert len(pairs) == 13 and all(r.exists() for _, r in pairs)
+    small = tmp_path / "right_small.png"
+    cv2.imwrite(str(small), cv2.resize(cv2.imread(str(pairs[1][1])), (320, 240)))
+    sent, answers = [], []
+    with server.client() as c:
+        sid = new_session(c, {**CONFIG, "mode": "stereo"})["id"]
+        for k, (lp, rp) in enumerate(pairs):
+            r = stereo_frame(c, sid, lp, rp)
+            assert r.status_code == 200, r.text
+            answers.append(r.json())
+            sent.append((lp, rp))
+            if k == 0:  # the same pair again: refused, nothing held changes
+                a = stereo_frame(c, sid, lp, rp).json()
+                assert a["accepted"] is False and a["reason"] == "too_close" and a["state"]["views"] == 1
+                answers.append(a)
+                sent.append((lp, rp))
+                err = assert_error_shape(stereo_frame(c, sid, pairs[1][0], small), 422, "frame_size_mismatch")
+                assert err["detail"]["camera"] == 1 and err["detail"]["size"] == [320, 240]
+            if answers[-1]["state"]["done"]:
+                break
+        last = answers[-1]["state"]
+        assert last["done"] is True, last
+        assert all(cam["passed"] for cam in last["cameras"]) and len(last["cameras"]) == 2
+        accepted = [p for p, a in zip(sent, answers, strict=True) if a["accepted"]]
+        assert 3 <= len(accepted) == last["views"] and all(cam["views"] == len(accepted) for cam in last["cameras"])
+        assert len(accepted) < len(sent)  # at least the repeated pair was refused
+        for cam in last["cameras"]:
+            assert abs(cam["intrinsics"][0] / REF_FX - 1) < 0.03  # both cameras of this rig: fx ~ 536 px
+        r = c.post(f"/api/v1/sessions/{sid}/finish")
+        assert r.status_code == 202, r.text
+        job = wait_done(c, r.json()["job_id"], timeout=300)
+    assert job["status"] == "succeeded", job.get("error")
+    assert job["mode"] == "stereo" and job["images"] == [len(accepted), len(accepted)]
+    assert len(job["result"]["cameras"]) == 2 and 0.07 < job["result"]["stereo"]["baseline_m"] < 0.10
+    db = connect_data_dir(server.data_dir)
+    rows = db.execute("SELECT camera, idx, name, sha256 FROM job_inputs WHERE job_id = ? ORDER BY camera, idx",
+                      (job["id"],)).fetchall()
+    db.close()
+    for cam in (0, 1):
+        mine = [r for r in rows if r[0] == cam]
+        assert [r[1] for r in mine] == list(range(len(accepted)))
+        assert [r[2] for r in mine] == [p[cam].name for p in accepted]
+        assert [r[3] for r in mine] == [hashlib.sha256(p[cam].read_bytes()).hexdigest() for p in accepted]
+
+
 @pytest.fixture(scope="module")
 def tight_server(tmp_path_factory: pytest.TempPathFactory) -> Server:
     from tests.service.conftest import start_server, stop_server
 
     srv = start_server(tmp_path_factory.mktemp("calsvc-tight") / "data", workers=0,
-                       env_extra={"CALSVC_SESSION_IDLE_SECONDS": "3", "CALSVC_SESSION_MAX_FRAMES": "2"})
+                       env_extra={"CALSVC_SESSION_IDLE_SECONDS": "3", "CALSVC_SESSION_MAX_FRAMES": "2",
+                                  # the sample frames are 25-30 kB
+                                  "CALSVC_MAX_FILE_BYTES": "65536"})
     yield srv
     stop_server(srv)
 
 
-def test_frame_limit_and_expiry(tight_server: Server, datasets: Path) -> None:
+def test_frame_limit_and_expiry(tight_server: Server, datasets: Path, tmp_path: Path) -> None:
     import time
 
+    import cv2
+    import numpy as np
+
     left = left_images(datasets)
+    rng = np.random.default_rng(0)
+    big = tmp_path / "big.png"  # noise does not compress: ~82 kB
+    cv2.imwrite(str(big), rng.integers(0, 256, (256, 320), np.uint8))
+    huge = tmp_path / "huge.png"  # ~300 kB: past the whole request's limit (2 files + 64 kB)
+    cv2.imwrite(str(huge), rng.integers(0, 256, (480, 640), np.uint8))
+    assert 65536 < big.stat().st_size < 2 * 65536 + 65536 < huge.stat().st_size
     with tight_server.client() as c:
         sid = new_session(c)["id"]
+        err = assert_error_shape(frame(c, sid, big), 413, "file_too_large")
+        assert err["detail"]["max_file_bytes"] == 65536
+        assert_error_shape(frame(c, sid, huge), 413, "payload_too_large")
+        assert c.get(f"/api/v1/sessions/{sid}").json()["frames"] == 0  # a refused upload is no frame
         assert frame(c, sid, left[0]).status_code == 200
         assert frame(c, sid, left[1]).status_code == 200
         err = assert_error_shape(frame(c, sid, left[2]), 429, "too_many_frames")
