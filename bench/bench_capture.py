@@ -7,12 +7,12 @@ passes, how good the result is, and what a frame answer costs.
    vs. random poses, vs. a fixed 20-pose script (repeated with jitter past
    20). Prints frames needed until ``done`` (median, 90th percentile; a run
    that never passes within --max-frames counts as that cap and is
-   reported) and the true error of the result over the imager.
+   reported) and the true error of the result over the ROI.
 2. Real replay: each real set in CALSVC_DATASETS streamed frame by frame in
    file order; the frame at which the session said done (or never), and
    whether the calibration from the frames up to done agrees with the one
    from all frames within their combined uncertainty
-   (mrcal.projection_diff over the imager vs the two uncertainties).
+   (mrcal.projection_diff over the ROI vs the two uncertainties).
 3. Latency: per-frame answer p50/p95 at 10 and 30 accepted views for
    rendered 640x480 and 1920x1080 frames, with the detection time apart.
 
@@ -35,6 +35,7 @@ from bench.common import datasets_root
 from calib.boards import parse_board
 from calib.capture.session import CaptureSession
 from calib.config import CalibrationConfig
+from calib.quality.gates import DEFAULT_GATES
 from calib.quality.guidance import REGION_NAMES  # noqa: F401
 from calib.testing.synthetic import project_corners, ray_grid, render_view, truth_model
 from calib.types import ViewObservation
@@ -47,7 +48,8 @@ NOISE_PX = 0.1
 # the board (0.27 m wide) fills ~22 % of the width here: fully in view at
 # every 3 x 3 region the guidance proposes
 WORKING_DISTANCE_M = 1.0
-# the default gates
+# stricter than the default gates (MPE 1.5 px): over the default ROI (a disc
+# of half the half-diagonal) these pass at ~10-30 views with 0.1 px noise
 SIM_GATES = {"mpe_px": 0.5, "alpha": 0.05, "uncertainty_px_at_working_distance": 0.3, "coverage": 0.9}
 JITTER_CENTRE = 0.03  # hand jitter: board centre, fraction of the width (stdev)
 JITTER_TILT_DEG = 5.0
@@ -139,15 +141,27 @@ def random_pose(model, board, rng: np.random.Generator) -> np.ndarray:
                    rng.uniform(-40, 40))
 
 
-def true_error_px(model, est: mrcal.cameramodel) -> tuple[float, float]:
-    """(RMS, max) px of mrcal.projection_diff(estimate, truth) over a 32-wide
-    grid of the imager at the working distance (the implied rotation fitted,
-    as mrcal compares models: a principal-point shift a rotation of the
-    camera explains is no error)."""
+def true_error_px(model, est: mrcal.cameramodel, roi) -> tuple[float, float]:
+    """(RMS, max) px of mrcal.projection_diff(estimate, truth) over the
+    points of a 32-wide grid of the imager inside the config's ROI, at the
+    working distance (the implied rotation fitted over the ROI, as mrcal
+    compares models: a principal-point shift a rotation of the camera
+    explains is no error)."""
+    from calib.roi import roi_mask
+
     truth = mrcal.cameramodel(intrinsics=model.intrinsics(), imagersize=model.imagersize())
-    difflen, *_ = mrcal.projection_diff([mrcal.cameramodel(intrinsics=est.intrinsics(), imagersize=est.imagersize()),
-                                         truth], gridn_width=32, distance=WORKING_DISTANCE_M, use_uncertainties=False)
-    return float(np.sqrt(np.mean(difflen ** 2))), float(np.max(difflen))
+    est = mrcal.cameramodel(intrinsics=est.intrinsics(), imagersize=est.imagersize())
+    _d, _diff, q, _rt = mrcal.projection_diff([est, truth], gridn_width=32, distance=WORKING_DISTANCE_M,
+                                      use_uncertainties=False)
+    inside = roi_mask(roi, IMAGER, q)
+    # fit the rotation over the ROI only (focus_center/radius: the ROI's disc)
+    w, h = IMAGER
+    r = float(np.max(np.linalg.norm(q[inside] - np.array([(w - 1) / 2, (h - 1) / 2]), axis=-1)))
+    difflen, *_ = mrcal.projection_diff([est, truth], gridn_width=32, distance=WORKING_DISTANCE_M,
+                                        use_uncertainties=False, focus_center=np.array([(w - 1) / 2, (h - 1) / 2]),
+                                        focus_radius=r)
+    d = difflen[inside]
+    return float(np.sqrt(np.mean(d ** 2))), float(np.max(d))
 
 
 def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
@@ -174,17 +188,20 @@ def run_sim(strategy: str, seed: int, max_frames: int) -> dict:
         if state["done"]:
             sol = s.cameras[0].solution
             assert sol is not None
-            rms_e, max_e = true_error_px(model, sol.model)
+            rms_e, max_e = true_error_px(model, sol.model, cfg.roi)
             return {"frames": k + 1, "views": s.views, "done": True, "err_rms": rms_e, "err_max": max_e}
     sol = s.cameras[0].solution
-    rms_e, max_e = true_error_px(model, sol.model) if sol is not None else (np.nan, np.nan)
+    rms_e, max_e = true_error_px(model, sol.model, cfg.roi) if sol is not None else (np.nan, np.nan)
     return {"frames": max_frames, "views": s.views, "done": False, "err_rms": rms_e, "err_max": max_e}
 
 
 def part_sim(runs: int, max_frames: int, procs: int) -> None:
+    roi = CalibrationConfig(board=BOARD).roi
     print(f"== simulated operator: truth {LENSMODEL} {IMAGER[0]}x{IMAGER[1]}, board {BOARD}, noise {NOISE_PX} px, "
-          f"gates {SIM_GATES}, working distance {WORKING_DISTANCE_M} m, {runs} runs each, cap {max_frames} frames")
-    summary = {}
+          f"gates {SIM_GATES}, ROI {roi.model_dump()}, working distance {WORKING_DISTANCE_M} m, {runs} runs each "
+          f"(seeds 1000..{999 + runs}), cap {max_frames} frames; true error = projection_diff against the truth "
+          "over the ROI")
+    summary: dict[str, dict[str, float]] = {}
     for strategy in ("guided", "random", "script"):
         t0 = time.perf_counter()
         with Pool(procs) as pool:
@@ -193,13 +210,20 @@ def part_sim(runs: int, max_frames: int, procs: int) -> None:
         ok = [r for r in res if r["done"]]
         err_max = np.array([r["err_max"] for r in ok]) if ok else np.array([np.nan])
         err_rms = np.array([r["err_rms"] for r in ok]) if ok else np.array([np.nan])
-        summary[strategy] = float(np.median(frames))
+        summary[strategy] = {"median": float(np.median(frames)), "p90": float(np.percentile(frames, 90)),
+                             "err_rms": float(np.median(err_rms)), "err_max": float(np.median(err_max))}
         print(f"{strategy:7s} frames to done median {np.median(frames):5.1f}  p90 {np.percentile(frames, 90):5.1f}  "
-              f"passed {len(ok)}/{runs}  true error over the imager (passed runs) RMS median "
-              f"{np.median(err_rms):.3f} px, max median {np.median(err_max):.3f} px  "
-              f"[{time.perf_counter() - t0:.0f} s]", flush=True)
-    print(f"guided / random median frames: {summary['guided'] / summary['random']:.2f} (target <= 0.60); "
-          f"guided / script: {summary['guided'] / summary['script']:.2f}")
+              f"passed {len(ok)}/{runs}  views held at done median {np.median([r['views'] for r in ok] or [0]):.0f}  "
+              f"true error over the ROI (passed runs) RMS median {np.median(err_rms):.3f} px (p90 "
+              f"{np.percentile(err_rms, 90):.3f}), max median {np.median(err_max):.3f} px (p90 "
+              f"{np.percentile(err_max, 90):.3f})  [{time.perf_counter() - t0:.0f} s]", flush=True)
+    g, r = summary["guided"], summary["random"]
+    ratio = g["median"] / r["median"]
+    ok = ratio <= 0.60 and g["err_rms"] <= r["err_rms"]
+    print(f"guided / random frames: median {ratio:.2f}, p90 {g['p90'] / r['p90']:.2f} (target median <= 0.60); "
+          f"guided / script median {g['median'] / summary['script']['median']:.2f}; true RMS error guided "
+          f"{g['err_rms']:.3f} vs random {r['err_rms']:.3f} px (target same or lower): "
+          f"{'target met' if ok else 'target NOT met'}")
 
 
 def main() -> None:
@@ -208,49 +232,65 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, default=80)
     ap.add_argument("--part", default="sim,replay,latency")
     ap.add_argument("--procs", type=int, default=2, help="processes for the simulated runs")
+    ap.add_argument("--sets", default="", help="replay only these sets (comma-separated keys; default all)")
     a = ap.parse_args()
     parts = set(a.part.split(","))
     print("versions", versions())
     if "sim" in parts:
         part_sim(a.runs, a.max_frames, a.procs)
     if "replay" in parts:
-        part_replay()
+        part_replay([k for k in a.sets.split(",") if k])
     if "latency" in parts:
         part_latency()
 
 
 REPLAY_CONFIGS = {
     "default gates": {},
-    "loose gates": {"gates": {"mpe_px": 2.0, "alpha": 0.05, "uncertainty_px_at_working_distance": 1.0,
-                              "coverage": 0.6}},
+    # the simulated operator's gates: a stricter stop than the default
+    "strict gates": {"gates": SIM_GATES},
 }
 
 
-def agreement(m_done: mrcal.cameramodel, m_all: mrcal.cameramodel, distance_m: float) -> tuple[float, float, float]:
-    """(fraction of a 16-wide grid over the imager where |projection_diff| <=
-    2 x the combined worst-direction stdev, median diff px, median combined
-    stdev px), at distance_m."""
-    difflen, q, *_ = mrcal.projection_diff([m_done, m_all], gridn_width=16, distance=distance_m,
-                                           use_uncertainties=True)
+def agreement(m_done: mrcal.cameramodel, m_all: mrcal.cameramodel, distance_m: float,
+              roi) -> tuple[float, float, float]:
+    """(fraction of the points of a 16-wide grid inside the ROI where
+    |projection_diff| <= 2 x the combined worst-direction stdev, median diff
+    px, median combined stdev px) at distance_m; the implied rotation is
+    fitted over the ROI's extent (focus_center / focus_radius)."""
+    from calib.roi import roi_mask
+
+    w, h = m_all.imagersize()
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+    grid = np.stack(np.meshgrid(np.linspace(0, w - 1, 16), np.linspace(0, h - 1, 12)), axis=-1)
+    inside0 = roi_mask(roi, (w, h), grid)
+    radius = float(np.max(np.linalg.norm(grid[inside0] - centre, axis=-1))) if inside0.any() else -1.0
+    difflen, _diff, q, _rt = mrcal.projection_diff([m_done, m_all], gridn_width=16, distance=distance_m,
+                                                   use_uncertainties=True, focus_center=centre,
+                                                   focus_radius=radius)
+    inside = roi_mask(roi, (w, h), q)
     comb = np.zeros_like(difflen)
     for m in (m_done, m_all):
         v = mrcal.unproject(q, *m.intrinsics(), normalize=True) * distance_m
         comb = comb + mrcal.projection_uncertainty(v, m, what="worstdirection-stdev") ** 2
     comb = np.sqrt(comb)
-    return float(np.mean(difflen <= 2 * comb)), float(np.median(difflen)), float(np.median(comb))
+    d, c = difflen[inside], comb[inside]
+    return float(np.mean(d <= 2 * c)), float(np.median(d)), float(np.median(c))
 
 
-def part_replay() -> None:
+def part_replay(only: list[str] | None = None) -> None:
     from calib.mono.mrcal_solve import calibrate_mrcal
     from calib.testing.datasets import SETS, image_files, load_set, read_gray
 
     root = datasets_root()
     print(f"== real replay: each set of {root} frame by frame in file order (mrcal, LENSMODEL_OPENCV8); "
           "done = the session's verdict passed; agreement of the calibration from the frames up to done with "
-          "the one from all frames: share of the imager where |projection_diff| <= 2 x combined stdev")
+          "the one from all frames: share of the ROI where |projection_diff| <= 2 x combined stdev")
     for label, extra in REPLAY_CONFIGS.items():
-        print(f"-- {label}: {extra.get('gates', 'mpe 0.5, alpha 0.05, uncertainty 0.3, coverage 0.9')}")
+        c0 = CalibrationConfig(board="chessboard:9x6:0.025", **extra)
+        print(f"-- {label}: gates {c0.gates or DEFAULT_GATES}, ROI {c0.roi.model_dump()}")
         for key, (_folder, _glob, board_s) in SETS.items():
+            if only and key not in only:
+                continue
             t0 = time.perf_counter()
             try:
                 obs, board, grays = load_set(root, key)
@@ -283,8 +323,8 @@ def part_replay() -> None:
                 try:
                     sol_all = calibrate_mrcal(obs, board, cfg.lensmodel, cam.imagersize)
                     wd = cam.quality["working_distance_m"] if cam.quality else 1.0
-                    frac, med_d, med_u = agreement(cam.solution.model, sol_all.model, wd)
-                    line += (f"; vs all {len(obs)} views: within 2 sigma on {frac:.0%} of the imager "
+                    frac, med_d, med_u = agreement(cam.solution.model, sol_all.model, wd, cfg.roi)
+                    line += (f"; vs all {len(obs)} views: within 2 sigma on {frac:.0%} of the ROI "
                              f"(median diff {med_d:.3f} px, combined stdev {med_u:.3f} px)")
                 except Exception as e:  # noqa: BLE001 - a bench line, not a failure of the run
                     line += f"; comparison failed: {e}"
@@ -293,7 +333,9 @@ def part_replay() -> None:
 
 def part_latency() -> None:
     import copy
+    import json
 
+    from calib.quality.assess import assess_camera
     from calib.testing.synthetic import board_poses
 
     print("== latency: per-frame answer (detection + checks + warm solve + assessment + next pose), rendered "
@@ -313,22 +355,37 @@ def part_latency() -> None:
                 if s.views >= target:
                     break
             trials = [j for j in range(len(frames) - 12, len(frames))]
-            answer, detect, solve = [], [], []
+            answer, detect, solve, parts, job_assess = [], [], [], [], []
             for j in trials:
                 s2 = copy.deepcopy(s)
                 t0 = time.perf_counter()
                 a = s2.add_frame([f"t{j:03d}.png"], [frames[j]])
-                s2.state()
+                t1 = time.perf_counter()
+                st = s2.state()
+                t2 = time.perf_counter()
+                json.dumps(st)  # what the service stores and answers
                 answer.append(1e3 * (time.perf_counter() - t0))
-                detect.append(s2.cameras[0].timings_ms.get("detect", np.nan))
+                cam = s2.cameras[0]
+                detect.append(cam.timings_ms.get("detect", np.nan))
                 if a.accepted:
                     solve.append(answer[-1] - detect[-1])
+                    parts.append([a.timings_ms["detect_check"] - detect[-1], cam.timings_ms["solve"],
+                                  cam.timings_ms["assess"], 1e3 * (t2 - t1), 1e3 * (time.perf_counter() - t2)])
+                    assert cam.solution is not None
+                    t3 = time.perf_counter()
+                    assess_camera(cam.solution, cam.views, board, s2.config)
+                    job_assess.append(1e3 * (time.perf_counter() - t3))
             solve_a = np.array(solve) if solve else np.array([np.nan])
+            pm = np.median(np.array(parts), axis=0) if parts else np.full(5, np.nan)
             print(f"{size[0]}x{size[1]} at {s.views} views: answer p50 {np.percentile(answer, 50):.0f} ms, "
                   f"p95 {np.percentile(answer, 95):.0f} ms; detection p50 {np.nanpercentile(detect, 50):.0f} ms, "
                   f"p95 {np.nanpercentile(detect, 95):.0f} ms; answer minus detection (accepted frames, "
                   f"{len(solve)}) p50 {np.percentile(solve_a, 50):.0f} ms, p95 {np.percentile(solve_a, 95):.0f} ms "
                   "(target p95 < 150 ms)", flush=True)
+            print(f"    where it goes (medians, ms): checks {pm[0]:.1f}, warm solve {pm[1]:.1f}, live assessment "
+                  f"{pm[2]:.1f} (the job's full assessment of the same views, valid-intrinsics region, 60 x 40 "
+                  f"grid and guidance: {np.median(job_assess) if job_assess else np.nan:.1f}), next pose "
+                  f"{pm[3]:.1f}, state JSON {pm[4]:.1f}", flush=True)
 
 
 if __name__ == "__main__":
