@@ -2,8 +2,12 @@
 checked (calib.capture.frame_checks), and when accepted the camera is
 re-solved warm from the previous solution (the earlier views keep their
 board poses, the new view's pose comes from a PnP fit through the current
-model), then assessed with the same quality code as a job
-(calib.quality.assess: MPE, uncertainty, coverage, gates, next view).
+model; one optimisation, the board warp warm-started too), then assessed
+with the same quality code as a job (calib.quality.assess: MPE,
+uncertainty, coverage, gates), made cheaper for a live answer: the
+uncertainty map on a LIVE_GRID grid instead of 60 x 40 (the MPE grid is the
+job's), and mrcal's valid-intrinsics region only when a gate
+(``valid_roi_fraction``) asks for it. The finished job assesses in full.
 
 ``CaptureCamera`` is one camera; ``CaptureSession`` is one (mono) or two
 (stereo) of them fed together. A stereo pair is accepted only when both
