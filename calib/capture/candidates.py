@@ -14,8 +14,8 @@ import numpy as np
 
 from calib.boards import BoardSpec
 from calib.capture.frame_checks import pose_changes
-from calib.capture.next_pose import MARGIN, new_cells
-from calib.quality.guidance import REGION_NAMES, TILTS_DEG, _view_information
+from calib.capture.next_pose import MARGIN, new_cells_many
+from calib.quality.guidance import REGION_NAMES, TILTS_DEG
 from calib.quality.prediction import grid_gradients, student_beta, surface_from_gradients
 from calib.quality.uncertainty import UncertaintyContext, image_grid
 from calib.roi import roi_mask
@@ -64,10 +64,12 @@ def best_candidate(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu:
         idx = np.flatnonzero(ok)
         ok[idx] = pose_changes(q[idx][:, sub], np.array(held)[:, sub], (w, h)) >= min_pose_change
     feasible = []
-    for i in np.flatnonzero(ok):
+    idx = np.flatnonzero(ok)
+    n_new = -new_cells_many(q[idx], counts, (w, h)) if need_coverage else np.zeros(len(idx), int)
+    rt_all = np.concatenate([mrcal.r_from_R(Rs[idx]), t[idx]], axis=1) if len(idx) else np.zeros((0, 6))
+    for j, i in enumerate(idx):
         fx, fy, k, tx, ty = specs[i]
-        rt = np.r_[mrcal.r_from_R(Rs[i]), t[i]]
-        feasible.append((-new_cells(q[i], counts, (w, h)) if need_coverage else 0, fx, fy, k, tx, ty, qc[i], rt))
+        feasible.append((int(n_new[j]), fx, fy, k, tx, ty, qc[i], rt_all[j]))
     if not feasible:
         return None
     # the most new cells first; a deterministic spread over the rest
@@ -86,24 +88,56 @@ def best_candidate(ctx: UncertaintyContext, board: BoardSpec, s2_px2: float, nu:
     yg = yg[inside]
     beta = student_beta(alpha, nu)
     base = float(np.nanmax(surface_from_gradients(yg, r0, s2_px2, beta)))
+    rts = np.array([c[7] for c in feasible])
+    maxima = _predicted_maxima(ctx, board, rts, r0, pse, ese, yg, s2_px2, beta)
     best, best_key = None, None
-    for cells, fx, fy, k, tx, ty, qc, rt in feasible:
-        di = _view_information(ctx, board, rt)
-        if di is None:
+    for (cells, fx, fy, k, tx, ty, qc, rt), m in zip(feasible, maxima, strict=True):
+        if not np.isfinite(m):
             continue
-        try:
-            r_new = r0 - pse @ di @ np.linalg.solve(np.eye(ni) + ese @ di, pse.T)
-        except np.linalg.LinAlgError:
-            continue
-        surf = surface_from_gradients(yg, r_new, s2_px2, beta)
-        if not np.isfinite(surf).any():
-            continue
-        m = float(np.nanmax(surf))
-        key = (cells, m)
+        key = (cells, float(m))
         if best_key is None or key < best_key:
             ix, iy = min(int(fx * 3), 2), min(int(fy * 3), 2)
             best_key = key
             best = {"region": REGION_NAMES[iy][ix], "cell": [ix, iy], "center_px": [float(qc[0]), float(qc[1])],
                     "tilt_deg": {"about_x": tx, "about_y": ty}, "distance_m": float(k * distance_m),
-                    "predicted_mpe_px": m, "current_mpe_px": base, "rt_cam_board": [float(x) for x in rt]}
+                    "predicted_mpe_px": float(m), "current_mpe_px": base, "rt_cam_board": [float(x) for x in rt]}
     return best
+
+
+def _predicted_maxima(ctx: UncertaintyContext, board: BoardSpec, rts: np.ndarray, r0: np.ndarray, pse: np.ndarray,
+                      ese: np.ndarray, yg: np.ndarray, s2_px2: float, beta: float) -> np.ndarray:
+    """(K,) the maximum predicted error (px) over the grid gradients yg
+    (G, 2, Ny) after adding each candidate view rts (K, 6): guidance's
+    what-if update (the view's intrinsics information, its pose eliminated,
+    calib.quality.guidance._view_information) for all candidates at once;
+    NaN for a candidate whose update is not defined (fewer than 4 corners
+    in the image, a singular system, nothing finite)."""
+    k = len(rts)
+    ni = ctx.n_intr_state
+    out = np.full(k, np.nan)
+    if k == 0:
+        return out
+    p, dp_drt, _ = mrcal.transform_point_rt(rts[:, None, :], board.object_points(), get_gradients=True)
+    q, dq_dp, dq_di = mrcal.project(p, ctx.lensmodel, ctx.intrinsics, get_gradients=True)
+    w, h = ctx.imagersize
+    ok = (p[..., 2] > 0) & (q[..., 0] >= 0) & (q[..., 0] <= w - 1) & (q[..., 1] >= 0) & (q[..., 1] <= h - 1)
+    wgt = ok[..., None, None].astype(float)  # corners outside the image add nothing
+    ji = (dq_di[..., ctx.intr_cols] * wgt).reshape(k, -1, ni)
+    jf = ((dq_dp @ dp_drt) * wgt).reshape(k, -1, 6)
+    jft = np.swapaxes(jf, 1, 2)
+    iff, ifi = jft @ jf, jft @ ji
+    eye = np.eye(ni)
+    for i in range(k):  # a singular system is one candidate's problem: solved one by one
+        if ok[i].sum() < 4:
+            continue
+        try:
+            info = ji[i].T @ ji[i] - ifi[i].T @ np.linalg.solve(iff[i], ifi[i])
+            if not np.all(np.isfinite(info)):
+                continue
+            r_new = r0 - pse @ info @ np.linalg.solve(eye + ese @ info, pse.T)
+        except np.linalg.LinAlgError:
+            continue
+        surf = surface_from_gradients(yg, r_new, s2_px2, beta)
+        if np.isfinite(surf).any():
+            out[i] = float(np.nanmax(surf))
+    return out

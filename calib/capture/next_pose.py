@@ -62,6 +62,20 @@ def new_cells(q: np.ndarray, counts: np.ndarray, imagersize: tuple[int, int]) ->
     return len({(a, b) for a, b in zip(iy, ix, strict=True) if counts[a, b] == 0})
 
 
+def new_cells_many(q: np.ndarray, counts: np.ndarray, imagersize: tuple[int, int]) -> np.ndarray:
+    """:func:`new_cells` of many corner sets q (C, N, 2) at once: (C,) ints."""
+    ny, nx = counts.shape
+    w, h = imagersize
+    ix = np.clip(((q[..., 0] + 0.5) / w * nx).astype(int), 0, nx - 1)
+    iy = np.clip(((q[..., 1] + 0.5) / h * ny).astype(int), 0, ny - 1)
+    flat = iy * nx + ix  # (C, N)
+    empty = counts.ravel()[flat] == 0
+    hit = np.zeros((q.shape[0], ny * nx), bool)
+    rows = np.broadcast_to(np.arange(q.shape[0])[:, None], flat.shape)
+    hit[rows[empty], flat[empty]] = True
+    return hit.sum(axis=1)
+
+
 def choose(candidates: list[dict[str, Any]], lensmodel: str, intrinsics: np.ndarray, board: BoardSpec,
            imagersize: tuple[int, int], counts: np.ndarray, need_coverage: bool,
            held: list[np.ndarray] | None = None, min_pose_change: float = 0.0) -> dict[str, Any] | None:

@@ -129,3 +129,42 @@ def test_next_pose_fits_the_image_and_is_new() -> None:
     q = board_pixels(np.array(np_["rt_cam_board"]), sol.lensmodel, sol.intrinsics, board)
     assert fits(q, (640, 480), margin=0.0)
     assert pose_change(q, [v.corners_px for v in s.cameras[0].views], (640, 480)) >= 0.03
+
+
+def test_batched_candidate_ranking_equals_guidance_one_by_one() -> None:
+    """The next-pose ranking's batched what-if update and coverage count give
+    guidance's one-view-at-a-time figures (calib.quality.guidance)."""
+    from calib.capture.candidates import _predicted_maxima
+    from calib.capture.next_pose import new_cells, new_cells_many
+    from calib.quality.guidance import _view_information
+    from calib.quality.prediction import grid_gradients, student_beta, surface_from_gradients
+    from calib.testing.synthetic import project_corners
+
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 8, seed=8, noise_px=0.2)
+    s = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"}))
+    for v in views:
+        s.add_views([v])
+    cam = s.cameras[0]
+    assert cam.extras is not None and cam.quality is not None
+    ctx = cam.extras["uncertainty_context"]
+    rts = board_poses(model, board, 12, seed=9)
+    rts[3, 5] = -1.0  # behind the camera: no update
+    ni = ctx.n_intr_state
+    r0 = ctx.cov_info_r
+    yg = grid_gradients(ctx, 1.0, 9).reshape(-1, 2, r0.shape[0])
+    s2, beta = 0.04, student_beta(0.05, 500)
+    got = _predicted_maxima(ctx, board, rts, r0, r0[:, :ni], r0[:ni, :ni], yg, s2, beta)
+    for i, rt in enumerate(rts):
+        di = _view_information(ctx, board, rt)
+        if di is None:
+            assert np.isnan(got[i])
+            continue
+        r_new = r0 - r0[:, :ni] @ di @ np.linalg.solve(np.eye(ni) + r0[:ni, :ni] @ di, r0[:, :ni].T)
+        assert got[i] == pytest.approx(float(np.nanmax(surface_from_gradients(yg, r_new, s2, beta))), rel=1e-9)
+    assert np.isnan(got[3]) and np.isfinite(got).sum() >= 10
+    counts = np.asarray(cam.extras["coverage_counts"])
+    qs = np.array([project_corners(model, board, rt) for rt in np.delete(rts, 3, axis=0)])
+    want = [new_cells(q, counts, (640, 480)) for q in qs]
+    assert new_cells_many(qs, counts, (640, 480)).tolist() == want and max(want) > 0
