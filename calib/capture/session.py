@@ -158,9 +158,13 @@ class CaptureCamera:
             rt = prev.rt_cam_board.get(v.name)
             rts.append(np.asarray(rt, float) if rt is not None else self._pnp(v, prev))
         warp = prev.extra.get("calobject_warp_m")
+        n = self.board.n_corners
+        outl = np.array([np.asarray(prev.outlier_mask.get(v.name, np.zeros(n, bool)), bool).reshape(n)
+                         for v in self.views])
         inputs, weights = refine_mrcal(self.views, self.board, self.imagersize, prev.intrinsics, np.array(rts),
                                        [prev.lensmodel], seed=self.config.seed,
-                                       calobject_warp0=None if warp is None else np.array(warp, float))
+                                       calobject_warp0=None if warp is None else np.array(warp, float),
+                                       outliers0=outl)
         sol = solution_from_inputs(inputs, weights, self.views, self.board, self.imagersize)
         sol.extra["optimization_inputs"] = inputs  # spares assess_camera decoding the model's copy
         return sol

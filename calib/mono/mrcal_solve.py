@@ -359,6 +359,7 @@ def refine_mrcal(
     optimize_calobject_warp: bool = True,
     seed: int = 0,
     calobject_warp0: np.ndarray | None = None,
+    outliers0: np.ndarray | None = None,
 ) -> tuple[dict[str, Any], np.ndarray]:
     """Solve one camera from a given seed through a ladder of OpenCV-family
     lens models (e.g. PINHOLE -> OPENCV4 -> OPENCV8), each step seeded by
@@ -370,7 +371,9 @@ def refine_mrcal(
     cx, cy, ...); rt_cam_board0: (Nviews, 6) board poses;
     calobject_warp0: (2,) m, a warp already solved (a warm start): the last
     step then solves the warp with everything else in one optimisation
-    instead of two.
+    instead of two; outliers0: (Nviews, rows * cols) bool, corners an
+    earlier solve rejected as outliers: they start rejected (still reported
+    as outliers), so outlier rejection does not have to find them again.
     Returns (optimization_inputs, weights before the solve (Nviews, rows,
     cols)). Raises SolveError.
     """
@@ -378,6 +381,10 @@ def refine_mrcal(
         check_lensmodel(lm)
     obs = observations_array(views, board)
     weights_before = obs[..., 2].copy()
+    if outliers0 is not None:
+        w = obs[..., 2].reshape(len(views), -1)
+        w[np.asarray(outliers0, bool) & (w > 0)] = -1.0
+        obs[..., 2] = w.reshape(obs.shape[:-1])
     n = len(views)
     icce = np.column_stack((np.arange(n), np.zeros(n), -np.ones(n))).astype(np.int32)
     intr = np.asarray(intrinsics0, dtype=np.float64)
