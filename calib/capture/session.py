@@ -39,6 +39,9 @@ from calib.types import CameraSolution, ViewObservation
 MIN_SOLVE_VIEWS = 3
 # the live state's uncertainty map (nx, ny); the job's assessment uses 60 x 40
 LIVE_GRID = (30, 20)
+# the warm solve starts with the last solve's outliers rejected while they
+# are at most this fraction of the corners
+MAX_CARRIED_OUTLIERS = 0.02
 
 # rejection reasons (the frame answer's ``reason``)
 NO_BOARD = "no_board"
@@ -161,10 +164,14 @@ class CaptureCamera:
         n = self.board.n_corners
         outl = np.array([np.asarray(prev.outlier_mask.get(v.name, np.zeros(n, bool)), bool).reshape(n)
                          for v in self.views])
+        # a solve that threw out many corners may have thrown out good ones
+        # (a poor early model): then rejection starts afresh
+        seen = np.array([np.isfinite(v.corners_px[:, 0]) for v in self.views])
+        carried = outl if outl.sum() <= MAX_CARRIED_OUTLIERS * max(int(seen.sum()), 1) else None
         inputs, weights = refine_mrcal(self.views, self.board, self.imagersize, prev.intrinsics, np.array(rts),
                                        [prev.lensmodel], seed=self.config.seed,
                                        calobject_warp0=None if warp is None else np.array(warp, float),
-                                       outliers0=outl)
+                                       outliers0=carried)
         sol = solution_from_inputs(inputs, weights, self.views, self.board, self.imagersize)
         sol.extra["optimization_inputs"] = inputs  # spares assess_camera decoding the model's copy
         return sol
