@@ -168,3 +168,25 @@ def test_batched_candidate_ranking_equals_guidance_one_by_one() -> None:
     qs = np.array([project_corners(model, board, rt) for rt in np.delete(rts, 3, axis=0)])
     want = [new_cells(q, counts, (640, 480)) for q in qs]
     assert new_cells_many(qs, counts, (640, 480)).tolist() == want and max(want) > 0
+
+
+def test_warm_refine_keeps_carried_outliers_out() -> None:
+    """refine_mrcal's outliers0: the corners given start (and stay)
+    rejected and are reported as outliers; one warm optimisation with the
+    warp lands next to the cold staged solve."""
+    from calib.mono.mrcal_solve import refine_mrcal, solution_from_inputs
+
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 10, seed=11, noise_px=0.2)
+    cold = calibrate_mrcal(views, board, "LENSMODEL_OPENCV8", (640, 480))
+    out0 = np.zeros((len(views), board.n_corners), bool)
+    out0[2, [0, 7, 30]] = True
+    rts = np.array([cold.rt_cam_board[v.name] for v in views])
+    inputs, wb = refine_mrcal(views, board, (640, 480), cold.intrinsics, rts, ["LENSMODEL_OPENCV8"],
+                              calobject_warp0=np.array(cold.extra["calobject_warp_m"]), outliers0=out0)
+    warm = solution_from_inputs(inputs, wb, views, board, (640, 480))
+    assert warm.outlier_mask[views[2].name][[0, 7, 30]].all()
+    assert not cold.outlier_mask[views[2].name][[0, 7, 30]].any()
+    # 3 corners fewer move the optimum by ~0.1 px, far inside its ~1 px uncertainty
+    np.testing.assert_allclose(warm.intrinsics[:4], cold.intrinsics[:4], atol=0.3)
