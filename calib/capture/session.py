@@ -2,8 +2,12 @@
 checked (calib.capture.frame_checks), and when accepted the camera is
 re-solved warm from the previous solution (the earlier views keep their
 board poses, the new view's pose comes from a PnP fit through the current
-model), then assessed with the same quality code as a job
-(calib.quality.assess: MPE, uncertainty, coverage, gates, next view).
+model; one optimisation, the board warp warm-started too), then assessed
+with the same quality code as a job (calib.quality.assess: MPE,
+uncertainty, coverage, gates), made cheaper for a live answer: the
+uncertainty map on a LIVE_GRID grid instead of 60 x 40 (the MPE grid is the
+job's), and mrcal's valid-intrinsics region only when a gate
+(``valid_roi_fraction``) asks for it. The finished job assesses in full.
 
 ``CaptureCamera`` is one camera; ``CaptureSession`` is one (mono) or two
 (stereo) of them fed together. A stereo pair is accepted only when both
@@ -33,6 +37,11 @@ from calib.quality.gates import DEFAULT_GATES
 from calib.types import CameraSolution, ViewObservation
 
 MIN_SOLVE_VIEWS = 3
+# the live state's uncertainty map (nx, ny); the job's assessment uses 60 x 40
+LIVE_GRID = (30, 20)
+# the warm solve starts with the last solve's outliers rejected while they
+# are at most this fraction of the corners
+MAX_CARRIED_OUTLIERS = 0.02
 
 # rejection reasons (the frame answer's ``reason``)
 NO_BOARD = "no_board"
@@ -135,7 +144,10 @@ class CaptureCamera:
                                   seed=self.config.seed)
         t1 = time.perf_counter()
         self.solution = sol
-        self.quality, self.extras = assess_camera(sol, self.views, self.board, self.config, guidance=False)
+        gates = self.config.gates or DEFAULT_GATES
+        # the live state skips what its gates do not ask for (module docstring)
+        self.quality, self.extras = assess_camera(sol, self.views, self.board, self.config, guidance=False,
+                                                  valid_region="valid_roi_fraction" in gates, grid=LIVE_GRID)
         t2 = time.perf_counter()
         self.timings_ms.update(solve=1e3 * (t1 - t0), assess=1e3 * (t2 - t1))
 
@@ -148,8 +160,18 @@ class CaptureCamera:
         for v in self.views:
             rt = prev.rt_cam_board.get(v.name)
             rts.append(np.asarray(rt, float) if rt is not None else self._pnp(v, prev))
+        warp = prev.extra.get("calobject_warp_m")
+        n = self.board.n_corners
+        outl = np.array([np.asarray(prev.outlier_mask.get(v.name, np.zeros(n, bool)), bool).reshape(n)
+                         for v in self.views])
+        # a solve that threw out many corners may have thrown out good ones
+        # (a poor early model): then rejection starts afresh
+        seen = np.array([np.isfinite(v.corners_px[:, 0]) for v in self.views])
+        carried = outl if outl.sum() <= MAX_CARRIED_OUTLIERS * max(int(seen.sum()), 1) else None
         inputs, weights = refine_mrcal(self.views, self.board, self.imagersize, prev.intrinsics, np.array(rts),
-                                       [prev.lensmodel], seed=self.config.seed)
+                                       [prev.lensmodel], seed=self.config.seed,
+                                       calobject_warp0=None if warp is None else np.array(warp, float),
+                                       outliers0=carried)
         sol = solution_from_inputs(inputs, weights, self.views, self.board, self.imagersize)
         sol.extra["optimization_inputs"] = inputs  # spares assess_camera decoding the model's copy
         return sol

@@ -78,6 +78,39 @@ def test_warm_incremental_solve_matches_cold_solve() -> None:
     assert abs(warm.intrinsics[0] / true[0] - 1) < 0.01
 
 
+def test_live_assessment_agrees_with_the_jobs() -> None:
+    """The live state's cheaper assessment (coarser uncertainty grid, no
+    valid-intrinsics region unless a gate asks for it) gives the job's
+    MPE exactly and its uncertainty maximum to within a few %."""
+    from calib.quality.assess import assess_camera
+
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 10, seed=6, noise_px=0.2)
+    cfg = CalibrationConfig(board=BOARD, subset={"method": "none"})
+    s = CaptureSession(cfg)
+    for v in views:
+        s.add_views([v])
+    cam = s.cameras[0]
+    assert cam.quality is not None and cam.solution is not None and cam.views
+    full, _ = assess_camera(cam.solution, cam.views, board, cfg)
+    live = cam.quality
+    assert live["mpe_px"] == pytest.approx(full["mpe_px"], rel=1e-9)
+    u_live = live["uncertainty_px"]["working_distance"]["max"]
+    u_full = full["uncertainty_px"]["working_distance"]["max"]
+    assert u_live == pytest.approx(u_full, rel=0.05)
+    assert live["valid_intrinsics_region"]["contour_px"] is None
+    assert full["valid_intrinsics_region"]["contour_px"] is not None
+    assert live["verdict"]["pass"] == full["verdict"]["pass"]
+    # a gate on the valid region: the live state computes it
+    s2 = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"},
+                                          gates={"mpe_px": 1.5, "valid_roi_fraction": 0.5}))
+    for v in views:
+        s2.add_views([v])
+    q2 = s2.cameras[0].quality
+    assert q2 is not None and q2["valid_intrinsics_region"]["contour_px"] is not None
+
+
 def test_next_pose_fits_the_image_and_is_new() -> None:
     board = parse_board(BOARD)
     model = truth_model("LENSMODEL_OPENCV4", (640, 480))
@@ -96,3 +129,64 @@ def test_next_pose_fits_the_image_and_is_new() -> None:
     q = board_pixels(np.array(np_["rt_cam_board"]), sol.lensmodel, sol.intrinsics, board)
     assert fits(q, (640, 480), margin=0.0)
     assert pose_change(q, [v.corners_px for v in s.cameras[0].views], (640, 480)) >= 0.03
+
+
+def test_batched_candidate_ranking_equals_guidance_one_by_one() -> None:
+    """The next-pose ranking's batched what-if update and coverage count give
+    guidance's one-view-at-a-time figures (calib.quality.guidance)."""
+    from calib.capture.candidates import _predicted_maxima
+    from calib.capture.next_pose import new_cells, new_cells_many
+    from calib.quality.guidance import _view_information
+    from calib.quality.prediction import grid_gradients, student_beta, surface_from_gradients
+    from calib.testing.synthetic import project_corners
+
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 8, seed=8, noise_px=0.2)
+    s = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"}))
+    for v in views:
+        s.add_views([v])
+    cam = s.cameras[0]
+    assert cam.extras is not None and cam.quality is not None
+    ctx = cam.extras["uncertainty_context"]
+    rts = board_poses(model, board, 12, seed=9)
+    rts[3, 5] = -1.0  # behind the camera: no update
+    ni = ctx.n_intr_state
+    r0 = ctx.cov_info_r
+    yg = grid_gradients(ctx, 1.0, 9).reshape(-1, 2, r0.shape[0])
+    s2, beta = 0.04, student_beta(0.05, 500)
+    got = _predicted_maxima(ctx, board, rts, r0, r0[:, :ni], r0[:ni, :ni], yg, s2, beta)
+    for i, rt in enumerate(rts):
+        di = _view_information(ctx, board, rt)
+        if di is None:
+            assert np.isnan(got[i])
+            continue
+        r_new = r0 - r0[:, :ni] @ di @ np.linalg.solve(np.eye(ni) + r0[:ni, :ni] @ di, r0[:, :ni].T)
+        assert got[i] == pytest.approx(float(np.nanmax(surface_from_gradients(yg, r_new, s2, beta))), rel=1e-9)
+    assert np.isnan(got[3]) and np.isfinite(got).sum() >= 10
+    counts = np.asarray(cam.extras["coverage_counts"])
+    qs = np.array([project_corners(model, board, rt) for rt in np.delete(rts, 3, axis=0)])
+    want = [new_cells(q, counts, (640, 480)) for q in qs]
+    assert new_cells_many(qs, counts, (640, 480)).tolist() == want and max(want) > 0
+
+
+def test_warm_refine_keeps_carried_outliers_out() -> None:
+    """refine_mrcal's outliers0: the corners given start (and stay)
+    rejected and are reported as outliers; one warm optimisation with the
+    warp lands next to the cold staged solve."""
+    from calib.mono.mrcal_solve import refine_mrcal, solution_from_inputs
+
+    board = parse_board(BOARD)
+    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
+    views, _ = synthetic_views(model, board, 10, seed=11, noise_px=0.2)
+    cold = calibrate_mrcal(views, board, "LENSMODEL_OPENCV8", (640, 480))
+    out0 = np.zeros((len(views), board.n_corners), bool)
+    out0[2, [0, 7, 30]] = True
+    rts = np.array([cold.rt_cam_board[v.name] for v in views])
+    inputs, wb = refine_mrcal(views, board, (640, 480), cold.intrinsics, rts, ["LENSMODEL_OPENCV8"],
+                              calobject_warp0=np.array(cold.extra["calobject_warp_m"]), outliers0=out0)
+    warm = solution_from_inputs(inputs, wb, views, board, (640, 480))
+    assert warm.outlier_mask[views[2].name][[0, 7, 30]].all()
+    assert not cold.outlier_mask[views[2].name][[0, 7, 30]].any()
+    # 3 corners fewer move the optimum by ~0.1 px, far inside its ~1 px uncertainty
+    np.testing.assert_allclose(warm.intrinsics[:4], cold.intrinsics[:4], atol=0.3)
