@@ -14,6 +14,7 @@ from store import open_data_dir
 from store.db import dialect
 from store.jobs import NewInput, NewJob, create_job, get_job, progress_history
 from store.results import count_results, get_result
+from tests.support.polling import wait_until
 from worker.options import WorkerOptions
 from worker.supervisor import Supervisor
 
@@ -48,16 +49,6 @@ def _worker(data_dir: Path, log: Path) -> subprocess.Popen:
                                 stderr=subprocess.STDOUT, env=env, cwd=log.parent)
 
 
-def _wait(pred, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def _job(data_dir: Path, jid: str):
     conn, _ = open_data_dir(data_dir, apply_migrations=False)
     try:
@@ -79,12 +70,12 @@ def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) 
     jid = _make_job(data, datasets, 8)
     procs = [_worker(data, tmp_path / f"w{i}.log") for i in range(2)]
     try:
-        victim = _wait(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
+        victim = wait_until(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
         by_pid = {p.pid: p for p in procs}
         assert victim in by_pid
         os.kill(victim, signal.SIGKILL)
         assert by_pid[victim].wait(timeout=10) == -signal.SIGKILL
-        job = _wait(lambda: (j := _job(data, jid)).terminal and j, 120, "the job to finish")
+        job = wait_until(lambda: (j := _job(data, jid)).terminal and j, 120, "the job to finish")
     finally:
         for p in procs:
             if p.poll() is None:
@@ -112,7 +103,7 @@ def test_sigterm_requeues_running_job(tmp_path: Path, datasets: Path) -> None:
     jid = _make_job(data, datasets, 30, slow=True)
     p = _worker(data, tmp_path / "w.log")
     try:
-        _wait(lambda: _holder_pid(data, jid), 60, "the job to be running")
+        wait_until(lambda: _holder_pid(data, jid), 60, "the job to be running")
         t0 = time.monotonic()
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=20) == 0
@@ -132,9 +123,9 @@ def test_supervisor_restarts_dead_worker(tmp_path: Path) -> None:
                      check_seconds=0.1, grace_seconds=10)
     sup.start()
     try:
-        first = _wait(lambda: len(sup.pids()) == 2 and sup.pids(), 10, "two workers")
+        first = wait_until(lambda: len(sup.pids()) == 2 and sup.pids(), 10, "two workers")
         os.kill(first[0], signal.SIGKILL)
-        now = _wait(lambda: (p := sup.pids()) and len(p) == 2 and first[0] not in p and p, 15, "a restart")
+        now = wait_until(lambda: (p := sup.pids()) and len(p) == 2 and first[0] not in p and p, 15, "a restart")
         assert first[1] in now and sup.restarts == 1
     finally:
         sup.stop()
@@ -152,7 +143,7 @@ def test_timeout_gives_a_lone_calsvc_worker_a_fresh_process(tmp_path: Path, data
     log = tmp_path / "w.log"
     p = _worker(data, log)
     try:
-        job = _wait(lambda: (j := _job(data, long)).terminal and j, 120, "the long job to time out")
+        job = wait_until(lambda: (j := _job(data, long)).terminal and j, 120, "the long job to time out")
         assert job.status == "failed" and job.error_code == "timeout", (job.error_code, job.error_message)
         conn, _ = open_data_dir(data, apply_migrations=False)
         try:
@@ -162,10 +153,10 @@ def test_timeout_gives_a_lone_calsvc_worker_a_fresh_process(tmp_path: Path, data
         if not pg:
             assert p.wait(timeout=30) == 75, log.read_text()[-3000:]
             return
-        _wait(lambda: log.read_text().count("Starting worker on queues") >= 2, 60, "the worker to re-execute")
+        wait_until(lambda: log.read_text().count("Starting worker on queues") >= 2, 60, "the worker to re-execute")
         assert p.poll() is None, log.read_text()[-3000:]
         nxt = _make_job(data, datasets, 5)
-        job = _wait(lambda: (j := _job(data, nxt)).terminal and j, 120, "the next job")
+        job = wait_until(lambda: (j := _job(data, nxt)).terminal and j, 120, "the next job")
         assert job.status == "succeeded", (job.error_code, job.error_message)
         assert _job(data, long).attempts == 1  # the timed-out job was not run again after the restart
     finally:

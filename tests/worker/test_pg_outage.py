@@ -21,6 +21,7 @@ import pytest
 from service import serve_process
 from tests.conftest import pg_admin_connect, pg_url
 from tests.support.http import image_files, left_images, submit, wait_done
+from tests.support.polling import wait_until
 from tests.support.servers import CALSVC, SERVICE_ENV, calsvc
 
 OUTAGE_S = 6.0
@@ -59,16 +60,6 @@ def _restore(name: str) -> None:
         c.execute(f"ALTER DATABASE {name} ALLOW_CONNECTIONS true")
 
 
-def _wait(pred, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 def _get(c: httpx.Client, path: str) -> dict | None:
     try:
         r = c.get(path)
@@ -97,8 +88,8 @@ def test_worker_and_api_survive_a_database_outage(tmp_path: Path, datasets: Path
             r = submit(c, image_files(wide), SLOW)
             assert r.status_code == 202, r.text
             a = r.json()["id"]
-            _wait(lambda: (j := _get(c, f"/api/v1/calibrations/{a}")) and j["status"] == "running"
-                  and (j.get("progress") or {}).get("stage") == "detect", 120, "job A running")
+            wait_until(lambda: (j := _get(c, f"/api/v1/calibrations/{a}")) and j["status"] == "running"
+                       and (j.get("progress") or {}).get("stage") == "detect", 120, "job A running", every=0.1)
             ended = _cut(outage_db)
             assert ended >= 2, f"only {ended} connections ended (API and worker both hold some)"
             t_cut = time.monotonic()
@@ -114,8 +105,8 @@ def test_worker_and_api_survive_a_database_outage(tmp_path: Path, datasets: Path
                 pass
             _restore(outage_db)
             # job B, submitted after the outage, on the same API server (it answers again)
-            r = _wait(lambda: (x := _try_submit(c, left_images(datasets, 6))) is not None and x, 60,
-                      "the API accepting a job after the outage")
+            r = wait_until(lambda: (x := _try_submit(c, left_images(datasets, 6))) is not None and x, 60,
+                           "the API accepting a job after the outage", every=0.1)
             b = r.json()["id"]
             jobs = {j: wait_done(c, j, timeout=300) for j in (a, b)}
             for j, job in jobs.items():
