@@ -79,14 +79,17 @@ class _Retry(BaseRetryStrategy):
         return None  # anything else was recorded on the job row already
 
 
-def make_app(url: str) -> procrastinate.App:
-    """A procrastinate app on the database ``url`` (its schema, if the URL names one)."""
+def make_app(url: str, concurrency: int = 1) -> procrastinate.App:
+    """A procrastinate app on the database ``url`` (its schema, if the URL names one), its
+    connection pool sized for a worker running ``concurrency`` tasks: its LISTEN, fetch and
+    heartbeat, and one finish per task (psycopg_pool's default keeps 4 open per process)."""
     conninfo, schema = pg_conninfo(url)
     # procrastinate's own writes (fetch, heartbeat, finish) need no WAL flush wait: the job row is
     # the truth, and a fetch or finish lost in a database crash is redone (stalled-job retry, row checks)
     options = "-c synchronous_commit=off" + (f" -c search_path={schema}" if schema else "")
     kwargs: dict[str, Any] = {"options": options}
-    return procrastinate.App(connector=procrastinate.PsycopgConnector(conninfo=conninfo, kwargs=kwargs))
+    return procrastinate.App(connector=procrastinate.PsycopgConnector(
+        conninfo=conninfo, kwargs=kwargs, min_size=1, max_size=concurrency + 3))
 
 
 class QueueWorker:
@@ -105,7 +108,7 @@ class QueueWorker:
         from store.blobs import BlobStore
 
         self.blobs = BlobStore(blob_dir(options.data_dir))
-        self.app = make_app(self.url)
+        self.app = make_app(self.url, concurrency)
         # procrastinate calls a job stalled when its worker missed heartbeats this long: longer than
         # the lease, so a process starved of CPU for a moment is not mistaken for a dead one
         self.stalled_seconds = max(2.0 * options.lease_seconds, STALLED_MIN_S)
@@ -154,29 +157,44 @@ class QueueWorker:
                 watchdog = Watchdog(self.url, claim, job_max_run_seconds(claim, self.options.max_run_seconds),
                                     self.options.stop_grace_seconds, job_thread=True,
                                     stop_pool=self._stop_pool, on_stuck=lambda: self._on_stuck(job_id))
+                stopped = False
                 try:
                     with LeaseKeeper(self.url, self.id, claim, self.options.lease_seconds), watchdog:
                         outcome = run_claimed_job(conn, self.blobs, claim, self.options.progress_min_interval,
                                                   self.options.detect_threads)
                 except JobStopped:
                     watchdog.finish()  # an interruption that landed inside __exit__ skipped it
-                    outcome = watchdog.reason or "stopped"
+                    outcome, stopped = watchdog.reason or "stopped", True
                     log.warning("worker %s: job %s stopped (%s)", self.id, job_id, outcome)
                     if outcome == "timeout":  # a fresh process for the next job
                         self.exit_code = EXIT_STUCK
                         threading.Thread(target=self.request_stop, daemon=True).start()
-                    return outcome
+                        return outcome
             finally:
                 with self._lock:
                     self._running.pop(job_id, None)
                     released = job_id in self._released
                     self._released.discard(job_id)
             log.info("worker %s: job %s %s", self.id, job_id, outcome)
-            if outcome == "lost" and (released or job_status(conn, job_id) == "queued"):
-                raise JobReleased(job_id)  # given back (shutdown, or a claim lost in a crash): run it again
+            # given back (shutdown, or a claim lost in a crash): run it again. The watchdog
+            # stops a job whose claim is gone as "cancelled": the row says which it was.
+            if outcome in ("lost", "cancelled", "stopped") and (released or self._row_status(
+                    conn, job_id, fresh=stopped) == "queued"):
+                raise JobReleased(job_id)
             return outcome
         finally:
             conn.close()
+
+    def _row_status(self, conn: Any, job_id: str, *, fresh: bool) -> str | None:
+        """The job row's status; on a new connection when ``fresh`` (a job
+        thread interrupted mid-query leaves its own connection unusable)."""
+        if not fresh:
+            return job_status(conn, job_id)
+        other = connect(self.url)
+        try:
+            return job_status(other, job_id)
+        finally:
+            other.close()
 
     def _stop_pool(self) -> None:
         """Kill the subset search's pool for a stopped job, unless another
