@@ -428,6 +428,22 @@ def reserve_pool_size(n: int) -> None:
                 p.resize(min_size=p.min_size, max_size=_pool_max)
 
 
+def close_idle_pools() -> int:
+    """Close this process's PostgreSQL pools that have no connection checked
+    out (a test run makes one pool per data dir, each keeping a connection
+    open: hundreds of them would exhaust the server's ``max_connections``).
+    A later ``connect`` opens a new pool. Returns how many were closed."""
+    closed = 0
+    with _pools_lock:
+        for url, p in list(_pools.items()):
+            stats = p.get_stats()
+            if stats.get("pool_size", 0) - stats.get("pool_available", 0) <= 0 and not stats.get("requests_waiting"):
+                p.close()
+                del _pools[url]
+                closed += 1
+    return closed
+
+
 def close_pools() -> None:
     """Close this process's PostgreSQL pools (tests, clean shutdown)."""
     with _pools_lock:

@@ -90,6 +90,17 @@ def store_backend(request: pytest.FixtureRequest) -> str:
     return backend
 
 
+@pytest.fixture(autouse=True)
+def _close_idle_pg_pools(store_backend: str):
+    """After each test on PostgreSQL, close the test process's idle pools:
+    one per data dir, each holding a connection, would add up over a run."""
+    yield
+    if store_backend == "postgresql":
+        from store.db import close_idle_pools
+
+        close_idle_pools()
+
+
 def datasets_root() -> Path:
     return Path(os.environ.get("CALSVC_DATASETS", REPO.parent / "shared" / "datasets")).resolve()
 
