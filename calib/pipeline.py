@@ -164,18 +164,23 @@ def run_pipeline_from_observations(
     extras: dict[str, Any] = {}
     subset_doc = None
     if config.subset.method != "none":
-        subset_doc, chosen = _search_subset([usable], board, config, [imagersize], progress, extras)
-        usable = [v for v in usable if v.name in chosen]
+        subset_doc, chosen, all_view_solves = _search_subset([usable], board, config, [imagersize], progress, extras)
+        kept = [v for v in usable if v.name in chosen]
+        # the search's seed was this very solve when it kept every view: do not solve twice
+        reuse = all_view_solves[0] if all_view_solves and len(kept) == len(usable) else None
+        usable = kept
+    else:
+        reuse = None
     progress("solve", 0, 1)
-    solution = solve_mono(usable, board, config.lensmodel, config.backend, imagersize, seed=config.seed,
-                          reseed=config.reseed)
+    solution = reuse or solve_mono(usable, board, config.lensmodel, config.backend, imagersize, seed=config.seed,
+                                   reseed=config.reseed)
     if subset_doc is not None and was_reseeded(solution) and solution.lensmodel == _search_lensmodel(config):
         # the search scored the views with its own cold solve, which lands where
         # the first (implausible or ill-conditioned) solve did: search again
         # from the re-seeded solution
         every = [v for v in views if v.usable]
-        subset_doc, chosen = _search_subset([every], board, config, [imagersize], progress, extras,
-                                            seeds=[solution])
+        subset_doc, chosen, _ = _search_subset([every], board, config, [imagersize], progress, extras,
+                                               seeds=[solution])
         subset_doc["seeded_from"] = "the re-seeded solve (calib.mono.reseed)"
         again = [v for v in every if v.name in chosen]
         if [v.name for v in again] != [v.name for v in usable]:
@@ -332,7 +337,7 @@ def _run_stereo(
     for size in sizes:
         check_roi_fits(config.roi, size)
     if config.subset.method != "none":
-        subset_doc, chosen = _search_subset(
+        subset_doc, chosen, _ = _search_subset(
             [list(obs0), list(obs1)], board, config, sizes, progress, subset_extras, paired=True
         )
         # a pair is kept or dropped together; views seen by one camera only
@@ -375,10 +380,12 @@ def _search_subset(
     *,
     paired: bool = False,
     seeds: list[CameraSolution] | None = None,
-) -> tuple[dict[str, Any], set[str]]:
+) -> tuple[dict[str, Any], set[str], list[CameraSolution] | None]:
     """Best-subset search (papers.md part B, calib.subset): the subset
     document and the chosen view names (camera 0's for stereo pairs). The
-    search trace and per-view diagnosis go into ``extras``."""
+    search trace and per-view diagnosis go into ``extras``. Third: the
+    all-view solves it made to seed itself (lens models without a cold
+    start), else None."""
     from calib.subset.best_subset import search_subset
     from calib.subset.objective import has_cold_start
 
@@ -397,7 +404,7 @@ def _search_subset(
     extras["subset_trace"] = [(int(n), float(e)) for n, e in res.trace]
     if seeded_here:
         res.document["seeded_from"] = "the full solve on every usable view (this lens model has no cold start)"
-    return res.document, set(res.chosen)
+    return res.document, set(res.chosen), seeds if seeded_here else None
 
 
 def _search_lensmodel(config: CalibrationConfig) -> str:

@@ -26,8 +26,6 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "db: talks to the store's database (runs on both backends)")
-    config.addinivalue_line("markers", "sqlite_only(reason): a db test of behaviour the PostgreSQL/procrastinate "
-                                       "worker does not have yet (README, 'Running on several machines')")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -37,8 +35,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         rel = Path(str(item.path)).resolve().relative_to(tests_dir).as_posix()
         if rel.split("/", 1)[0] in DB_TEST_DIRS or rel in DB_TEST_FILES:
             item.add_marker(pytest.mark.db)
-        if config.getoption("--db") == "postgresql" and (not item.get_closest_marker("db")
-                                                         or item.get_closest_marker("sqlite_only")):
+        if config.getoption("--db") == "postgresql" and not item.get_closest_marker("db"):
             drop.append(item)
         else:
             keep.append(item)
