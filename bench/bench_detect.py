@@ -117,7 +117,7 @@ def main() -> None:
 
 def real_main(sets: str) -> None:
     """Print the real-set table and the degraded-render table (one thread)."""
-    from bench.bench_detect_real import EXPERIMENTAL, REAL_SETS, run_rendered, run_set
+    from bench.bench_detect_real import BEFORE, EXPERIMENTAL, NOT_BASELINES, REAL_SETS, run_rendered, run_set
     from bench.common import datasets_root
 
     cv2.setNumThreads(1)
@@ -135,7 +135,8 @@ def real_main(sets: str) -> None:
             print(f"| {name} | {r['size'][0]}x{r['size'][1]} | {r['variant']} | {r['ms']:.1f} | {r['found']}/{r['n']} "
                   f"| {r['rms']:.4f} | {r['rms_common']:.4f} ({r['n_common']}) |", flush=True)
         ours = rows[0]
-        base = [r for r in rows if r["variant"] not in ("ours", EXPERIMENTAL)]
+        before = next((r for r in rows if r["variant"] == BEFORE), ours)
+        base = [r for r in rows if r["variant"] not in NOT_BASELINES]
         exp = next((r["rms"] for r in rows if r["variant"] == EXPERIMENTAL), float("nan"))
         common = [r["rms_common"] for r in base if np.isfinite(r["rms_common"])]
         rr_common = ours["rms_common"] / min(common) if common else float("nan")
@@ -144,13 +145,14 @@ def real_main(sets: str) -> None:
         classic = next((r for r in base if r["variant"] == "classic+cornerSubPix"), None)
         t_ratio = ours["ms"] / classic["ms"] if classic else float("nan")
         verdicts.append((name, ours["found"], best_found, ours["rms"] / best_rms, rr_common, t_ratio,
-                         exp / best_rms))
+                         exp / best_rms, before["found"], ours["rms"] / before["rms"], ours["ms"] / before["ms"]))
     print("\n| set | views ours/best | RMS ours/best | same images | time ours/classic | acceptance "
-          "| experimental RMS/best |\n|---|---|---|---|---|---|---|")
-    for name, f, bf, rr, rc, tr, er in verdicts:
+          "| experimental RMS/best | views ours/before | RMS ours/before | time ours/before |"
+          "\n|---|---|---|---|---|---|---|---|---|---|")
+    for name, f, bf, rr, rc, tr, er, fb, rb, tb in verdicts:
         ok = f >= bf and rr <= 1.01 and (not np.isfinite(tr) or tr <= 1.5)
-        print(f"| {name} | {f}/{bf} | {rr:.3f}x | {rc:.3f}x | {tr:.2f}x | {'met' if ok else 'NOT met'} | {er:.3f}x |",
-              flush=True)
+        print(f"| {name} | {f}/{bf} | {rr:.3f}x | {rc:.3f}x | {tr:.2f}x | {'met' if ok else 'NOT met'} | {er:.3f}x "
+              f"| {f}/{fb} | {rb:.3f}x | {tb:.2f}x |", flush=True)
     rows = run_rendered()
     print("\ndegraded renders 1280x960 (OPENCV8 distortion, 45 deg tilt, blur 1.3 px, noise 5, vignetting, JPEG 85)")
     print("| variant | ms/img | found | corner error RMS px | same-images RMS px |\n|---|---|---|---|---|")

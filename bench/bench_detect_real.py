@@ -4,7 +4,11 @@ bench/bench_detect.py --real; see its docstring).
 Variants per chessboard set, all on one thread (cv2.setNumThreads(1)), the
 same images, in the same run:
 
-- ours: calib.detect.find_chessboard (classic locate, measured refinement);
+- ours: calib.detect.find_chessboard (at native resolution: classic locate,
+  point-symmetry refinement, SB when the classic detector misses);
+- ours before (detector v3): SB + ACCURACY, then classic + cornerSubPix,
+  then SB EXHAUSTIVE | ACCURACY (the native path until detector v4; large
+  images as ours), reported but not one of the baselines;
 - classic + cornerSubPix: findChessboardCorners (ADAPTIVE_THRESH |
   NORMALIZE_IMAGE) + cornerSubPix 11x11 half-window (OpenCV's tutorial);
 - SB: findChessboardCornersSB, no flags;
@@ -27,7 +31,16 @@ import cv2
 import numpy as np
 
 from calib.boards import BoardSpec, parse_board
-from calib.detect import _SUBPIX_CRITERIA, _min_corner_spacing, canonical_order, find_chessboard
+from calib.detect import (
+    _SB_LAST_RESORT_FLAGS,
+    _SUBPIX_CRITERIA,
+    NATIVE_MAX_SIDE_PX,
+    _min_corner_spacing,
+    canonical_order,
+    find_chessboard,
+    find_classic,
+    find_sb,
+)
 from calib.types import ViewObservation
 
 LENSMODEL = "LENSMODEL_OPENCV8"
@@ -65,6 +78,9 @@ _EXT = {".jpg", ".jpeg", ".png", ".bmp"}
 _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 EXPERIMENTAL = "classic+measured (experimental)"
+BEFORE = "ours before (v3)"
+# variants that are not OpenCV baselines
+NOT_BASELINES = ("ours", BEFORE, EXPERIMENTAL)
 
 Detector = Callable[[np.ndarray], "np.ndarray | None"]
 
@@ -191,8 +207,18 @@ def chessboard_variants(board: BoardSpec) -> dict[str, Detector]:
             return canonical_order(c.reshape(-1, 2), board) if ok else None
         return run
 
-    return {"ours": ours, "classic+cornerSubPix": classic, "SB": sb(0), "SB+ACCURACY": sb(cv2.CALIB_CB_ACCURACY),
-            EXPERIMENTAL: measured(board)}
+    def before(g: np.ndarray) -> np.ndarray | None:
+        if max(g.shape) > NATIVE_MAX_SIDE_PX:
+            return find_chessboard(g, board)[0]
+        for finder in (lambda: find_sb(g, board), lambda: find_classic(g, board),
+                       lambda: find_sb(g, board, _SB_LAST_RESORT_FLAGS)):
+            c = finder()
+            if c is not None:
+                return canonical_order(c, board)
+        return None
+
+    return {"ours": ours, BEFORE: before, "classic+cornerSubPix": classic, "SB": sb(0),
+            "SB+ACCURACY": sb(cv2.CALIB_CB_ACCURACY), EXPERIMENTAL: measured(board)}
 
 
 def charuco_variants(board: BoardSpec) -> dict[str, Detector]:

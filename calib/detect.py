@@ -1,9 +1,14 @@
 """Calibration-board corner detection (OpenCV), in the canonical corner order.
 
-Chessboards: ``findChessboardCornersSB`` first, then the classic
-``findChessboardCorners`` + ``cornerSubPix`` (SB misses boards on some real
-sets, e.g. photonvision_gloworm: SB with EXHAUSTIVE|ACCURACY 5/25, with
-ACCURACY 15/25, classic 25/25). Large images (longer side > 1600 px) are
+Chessboards at native resolution: the classic ``findChessboardCorners``
+locates the board, each corner is then moved to the centre of the image's
+local point symmetry (:func:`refine_symmetric`); boards the classic detector
+misses go to ``findChessboardCornersSB`` (ACCURACY, then EXHAUSTIVE |
+ACCURACY). On every real chessboard set this finds at least the views SB +
+ACCURACY first did (SB misses boards on some sets, e.g. photonvision_gloworm:
+SB with EXHAUSTIVE|ACCURACY 5/25, with ACCURACY 15/25, classic 25/25) with a
+lower calibration RMS on all but one (udacity, +0.4 %), at ~1.1-1.5x the
+classic detector's cost instead of 5-65x (docs/detection.md). Large images (longer side > 1600 px) are
 searched on a reduced copy and the corners refined at full resolution with
 ``cornerSubPix`` (SB with ACCURACY costs ~12 s per 4000x3000 image; this
 path ~30 ms with a smaller corner error, bench/bench_detect.py). The copy is
@@ -67,7 +72,7 @@ NOT_DETECTED = "board not detected"
 
 # Bump when the corners returned for the same image change: corner caches
 # (calib.testing.datasets) fold it into their keys.
-DETECTOR_VERSION = "3"
+DETECTOR_VERSION = "4"
 
 
 # ---------------------------------------------------------------- ordering
@@ -131,6 +136,169 @@ def _subpix(gray: np.ndarray, corners: np.ndarray, board: BoardSpec, max_win: in
     return c.reshape(-1, 2).astype(np.float64)
 
 
+# Point-symmetry refinement (docs/detection.md): a chessboard corner is the
+# centre of a point symmetry of the image around it (also under perspective,
+# to first order: an affine map keeps it), so each corner is moved to the p
+# minimising
+#     sum_u w(u) (I(p + u) - I(p - u))^2
+# over a window of offsets u (Gauss-Newton, the Jacobian by central
+# differences), on the image smoothed by a Gaussian of SYM_SIGMA_FRAC x the
+# median corner spacing. The window's half-size is SYM_HALF_FRAC x each
+# corner's own spacing, sampled (bilinear) on a SYM_SAMPLES^2 grid with cone
+# weights 1 - |u|: the same normalised offsets for every corner, so all the
+# corners of an image are refined at once (one cv2.remap per iteration).
+# Measured on the 17 real chessboard sets against cornerSubPix (window
+# sizes, blur, upsampling), a quadratic saddle-point fit and SB's refinement.
+SYM_HALF_FRAC = 0.5
+SYM_SIGMA_FRAC = 0.03
+SYM_SAMPLES = 15
+# a corner whose grid second difference exceeds SYM_CURV_REF x its spacing
+# (strong distortion or perspective) gets a window smaller in proportion,
+# down to SYM_CURV_MIN_FACTOR x
+SYM_CURV_REF = 0.1
+SYM_CURV_MIN_FACTOR = 0.5
+SYM_ITERS = 4
+SYM_TOL_PX = 0.01
+
+
+def _sym_offsets(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised offsets of one half plane (u and -u are a pair) in [-1, 1]^2
+    and their cone weights 1 - |u| (> 0 only); float32 (K,) each."""
+    t = np.linspace(-1.0, 1.0, m)
+    yy, xx = np.meshgrid(t, t, indexing="ij")
+    x, y = xx.ravel(), yy.ravel()
+    w = 1.0 - np.hypot(x, y)
+    keep = ((y > 0) | ((y == 0) & (x > 0))) & (w > 0)
+    return x[keep].astype(np.float32), y[keep].astype(np.float32), w[keep].astype(np.float32)
+
+
+_SYM_OFFSETS = {SYM_SAMPLES: _sym_offsets(SYM_SAMPLES)}
+
+
+def _local_spacing(corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(N,) distance from each corner of a (rows*cols, 2) grid to its nearest
+    grid neighbour, pixels; inf where no neighbour was seen (NaN rows: corners
+    not seen, ChArUco)."""
+    g = corners.reshape(rows, cols, 2)
+    d = np.full((rows, cols), np.inf)
+    with np.errstate(invalid="ignore"):
+        if cols > 1:
+            dx = np.linalg.norm(np.diff(g, axis=1), axis=-1)
+            dx[np.isnan(dx)] = np.inf
+            d[:, 1:] = np.minimum(d[:, 1:], dx)
+            d[:, :-1] = np.minimum(d[:, :-1], dx)
+        if rows > 1:
+            dy = np.linalg.norm(np.diff(g, axis=0), axis=-1)
+            dy[np.isnan(dy)] = np.inf
+            d[1:, :] = np.minimum(d[1:, :], dy)
+            d[:-1, :] = np.minimum(d[:-1, :], dy)
+    return d.reshape(-1)
+
+
+def _local_curvature(corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """(N,) second difference of each corner along the grid's rows and
+    columns (the larger; 0 at the ends and next to corners not seen), pixels:
+    lens distortion and perspective bend the grid, and break the point
+    symmetry of larger windows."""
+    g = corners.reshape(rows, cols, 2)
+    k = np.zeros((rows, cols))
+    if cols > 2:
+        k[:, 1:-1] = np.linalg.norm(g[:, :-2] - 2 * g[:, 1:-1] + g[:, 2:], axis=-1)
+    if rows > 2:
+        k[1:-1] = np.fmax(k[1:-1], np.linalg.norm(g[:-2] - 2 * g[1:-1] + g[2:], axis=-1))
+    k[np.isnan(k)] = 0.0
+    return k.reshape(-1)
+
+
+def refine_symmetric(
+    gray: np.ndarray,
+    corners: np.ndarray,
+    board: BoardSpec,
+    *,
+    half_frac: float = SYM_HALF_FRAC,
+    sigma_frac: float = SYM_SIGMA_FRAC,
+    iters: int = SYM_ITERS,
+    samples: int = SYM_SAMPLES,
+    curv_ref: float | None = SYM_CURV_REF,
+    curv_min_factor: float = SYM_CURV_MIN_FACTOR,
+) -> np.ndarray:
+    """Point-symmetry refinement of located chessboard corners (see above).
+
+    gray: uint8 (H, W); corners: (rows*cols, 2) pixels in grid order (e.g.
+    the classic detector's unrefined corners, within ~1 px); NaN rows
+    (corners not seen) stay NaN, and a corner none of whose grid neighbours
+    was seen is left as it is (no spacing to size its window). A corner's
+    step is limited to half its window per iteration; corners whose system
+    is singular stay put. Returns (N, 2) float64.
+    """
+    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    out = c.copy()
+    spacing = _local_spacing(c, board.rows, board.cols)
+    use = np.isfinite(c).all(axis=1) & np.isfinite(spacing)
+    if not use.any():
+        return out
+    spacing = spacing[use]
+    half = half_frac * spacing
+    if curv_ref:
+        q = _local_curvature(c, board.rows, board.cols)[use] / spacing
+        with np.errstate(divide="ignore"):
+            half *= np.clip(curv_ref / q, curv_min_factor, 1.0)
+    half = np.maximum(half, 2.0)
+    sigma = max(0.5, sigma_frac * float(np.median(spacing)))
+    out[use] = _refine_symmetric_windows(gray, c[use], half, sigma, iters, samples)
+    return out
+
+
+def _refine_symmetric_windows(
+    gray: np.ndarray, c: np.ndarray, half: np.ndarray, sigma: float, iters: int, samples: int
+) -> np.ndarray:
+    """refine_symmetric's iterations: (N, 2) corners, (N,) window half-sizes
+    (px), the smoothing sigma (px). Returns (N, 2) float64."""
+    h, w = gray.shape
+    pad = int(np.ceil(half.max())) + 3
+    x0 = max(int(np.floor(c[:, 0].min())) - pad, 0)
+    y0 = max(int(np.floor(c[:, 1].min())) - pad, 0)
+    x1 = min(int(np.ceil(c[:, 0].max())) + pad + 1, w)
+    y1 = min(int(np.ceil(c[:, 1].max())) + pad + 1, h)
+    ksize = 2 * int(np.ceil(3 * sigma)) + 1  # +-3 sigma (OpenCV's default for float images: +-4)
+    img = cv2.GaussianBlur(gray[y0:y1, x0:x1].astype(np.float32), (ksize, ksize), sigma)
+    if samples not in _SYM_OFFSETS:
+        _SYM_OFFSETS[samples] = _sym_offsets(samples)
+    ux, uy, wt = _SYM_OFFSETS[samples]
+    hf = half.astype(np.float32)[:, None]
+    k = ux.size
+    # sample sets, each (N, 2K) (+u then -u): at the offsets, and +-0.5 px
+    # in x and in y of them (central differences: the Jacobian)
+    ox = np.concatenate([hf * ux, -hf * ux], axis=1)
+    oy = np.concatenate([hf * uy, -hf * uy], axis=1)
+    dx = np.concatenate([ox, ox + 0.5, ox - 0.5, ox, ox], axis=1)
+    dy = np.concatenate([oy, oy, oy, oy + 0.5, oy - 0.5], axis=1)
+    loc = c - (x0, y0)
+    limit = 0.5 * half[:, None]
+    for _ in range(iters):
+        lf = loc.astype(np.float32)
+        v = cv2.remap(img, lf[:, 0:1] + dx, lf[:, 1:2] + dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # pair differences (I at +u minus I at -u) of the 5 sample sets: the
+        # residual, then d/dx and d/dy by central differences -> (N, 3, K)
+        v = v.reshape(-1, 5, 2, k)
+        d = v[:, :, 0] - v[:, :, 1]  # (N, 5, K)
+        r = d[:, 0]
+        jac = np.stack([d[:, 1] - d[:, 2], d[:, 3] - d[:, 4]], axis=1)  # (N, 2, K)
+        wj = jac * wt
+        a = np.einsum("nik,njk->nij", wj, jac, dtype=np.float64)  # (N, 2, 2)
+        g = np.einsum("nik,nk->ni", wj, r, dtype=np.float64)  # (N, 2)
+        det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] ** 2
+        ok = det > 1e-9 * (a[:, 0, 0] + a[:, 1, 1]) ** 2
+        det = np.where(ok, det, 1.0)
+        step = np.stack([a[:, 0, 1] * g[:, 1] - a[:, 1, 1] * g[:, 0],
+                         a[:, 0, 1] * g[:, 0] - a[:, 0, 0] * g[:, 1]], axis=1) / det[:, None]
+        step = np.clip(step, -limit, limit) * ok[:, None]
+        loc += step
+        if float(np.abs(step).max(initial=0.0)) < SYM_TOL_PX:
+            break
+    return loc + (x0, y0)
+
+
 def find_sb(gray: np.ndarray, board: BoardSpec, flags: int = _SB_FLAGS) -> np.ndarray | None:
     """findChessboardCornersSB; (N, 2) in OpenCV's order or None. The RNG
     is reseeded first: the same image always gives the same answer."""
@@ -167,8 +335,8 @@ def find_chessboard(
     reduced_sb_flags: findChessboardCornersSB flags on the reduced copy, where
         SB backs up the classic detector (ACCURACY is pointless there: the
         full-resolution refinement decides).
-    Native-resolution order: SB (ACCURACY), classic + cornerSubPix, SB
-    (EXHAUSTIVE | ACCURACY). Reduced-copy order: classic, SB.
+    Native-resolution order: classic + :func:`refine_symmetric`, SB
+    (ACCURACY), SB (EXHAUSTIVE | ACCURACY). Reduced-copy order: classic, SB.
     Returns (corners (rows*cols, 2) float64 pixels in canonical order, detector
     name) or (None, None) when not found. Detector names: "sb", "classic",
     "sb-exhaustive" (native resolution) and "sb@1/S", "classic@1/S" (searched
@@ -176,12 +344,12 @@ def find_chessboard(
     """
     h, w = gray.shape
     if max(w, h) <= NATIVE_MAX_SIDE_PX:
+        c = find_classic(gray, board, refine=False)
+        if c is not None:
+            return canonical_order(refine_symmetric(gray, c, board), board), "classic"
         c = find_sb(gray, board)
         if c is not None:
             return canonical_order(c, board), "sb"
-        c = find_classic(gray, board)
-        if c is not None:
-            return canonical_order(c, board), "classic"
         c = find_sb(gray, board, _SB_LAST_RESORT_FLAGS)
         if c is not None:
             return canonical_order(c, board), "sb-exhaustive"

@@ -1,5 +1,5 @@
-"""Corner detection: accuracy on rendered known truth, the SB -> classic
-fallback on real images, canonical order, large-image fast path, and
+"""Corner detection: accuracy on rendered known truth, the classic detector
+finding what SB misses on real images, the SB fallback, canonical order, large-image fast path, and
 per-image rejection reasons."""
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from calib.detect import (
     detect_view,
     find_chessboard,
     find_classic,
+    refine_symmetric,
 )
 from calib.errors import ImageError
 from calib.io.images import decode_gray
@@ -47,9 +48,10 @@ def test_rendered_corners_match_truth(rendered) -> None:
     images, truth = rendered
     for (name, img), q in zip(images, truth, strict=False):
         v = detect_view(name, img, BOARD)
-        assert v.usable and v.detector == "sb"
-        # SB+ACCURACY on these renders: ~0.03-0.05 px RMS
-        assert _rms(v.corners, q) < 0.08, name
+        assert v.usable and v.detector == "classic"
+        # classic + point-symmetry refinement on these renders: 0.010-0.018 px
+        # (SB+ACCURACY: 0.024-0.030 px, classic + cornerSubPix 0.031-0.041 px)
+        assert _rms(v.corners, q) < 0.03, name
 
 
 def test_classic_fallback_on_rendered(rendered) -> None:
@@ -100,15 +102,38 @@ def test_real_views_share_one_orientation(datasets: Path) -> None:
 
 
 @pytest.mark.slow
-def test_sb_failures_fall_back_to_classic(datasets: Path) -> None:
+def test_classic_finds_what_sb_misses(datasets: Path) -> None:
     """photonvision_gloworm: SB (EXHAUSTIVE|ACCURACY) finds 5/25, SB
-    (ACCURACY) 15/25, the classic detector 25/25. img1..img18 (10 files in
-    name order) hold 5 that only the classic detector finds."""
+    (ACCURACY) 15/25, the classic detector (tried first) 25/25. img1..img18
+    (10 files in name order) hold 5 that only the classic detector finds."""
     board = parse_board("chessboard:8x6:0.0254")
     files = sorted((datasets / "photonvision_gloworm_chessboard_8x6" / "960_720_1").glob("*.jpg"))[:10]
     views = detect_images([ImageInput(f.name, f.read_bytes()) for f in files], board)
     assert all(v.usable for v in views), [v.name for v in views if not v.usable]
-    assert sum(v.detector == "classic" for v in views) >= 4
+    assert all(v.detector == "classic" for v in views)
+
+
+def test_sb_finds_what_classic_misses(datasets: Path) -> None:
+    """sourishg_stereo_webcam_9x6/2/right27.jpg (270x180): the classic
+    detector misses the board, SB (ACCURACY) finds it."""
+    board = parse_board("chessboard:9x6:0.02423")
+    f = datasets / "sourishg_stereo_webcam_9x6" / "2" / "right27.jpg"
+    gray = decode_gray(f.read_bytes(), f.name)
+    assert find_classic(gray, board) is None
+    v = detect_view(f.name, gray, board)
+    assert v.usable and v.detector == "sb"
+
+
+def test_refine_symmetric_recovers_perturbed_corners(rendered) -> None:
+    """Started up to 1.5 px off, the point-symmetry refinement returns to
+    the true corners (0.010-0.018 px RMS on these renders)."""
+    images, truth = rendered
+    rng = np.random.default_rng(0)
+    img, q = images[1][1], truth[1]
+    start = q + rng.uniform(-1.5, 1.5, q.shape)
+    got = refine_symmetric(img, start, BOARD)
+    assert _rms(got, q) < 0.03
+    assert np.abs(got - q).max() < 0.1
 
 
 def test_detect_images_reasons_and_order(rendered) -> None:
