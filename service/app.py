@@ -11,6 +11,7 @@ from pathlib import Path
 import anyio
 from fastapi import FastAPI
 
+from calib.io.image_header import warm_up as warm_up_image_headers
 from calib.io.images import set_max_pixels
 from service.body_limits import BodyLimits
 from service.capture_sessions import SessionRegistry
@@ -58,6 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # nothing else writes there while the server starts: every leftover goes
         _clean_stale_uploads(settings, older_than=None)
         await anyio.to_thread.run_sync(_collect_garbage, settings)
+        await anyio.to_thread.run_sync(warm_up_image_headers)
         async with anyio.create_task_group() as tg:
             tg.start_soon(_clean_uploads_periodically, settings)
             yield

@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import io
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from calib.config import CalibrationConfig
@@ -168,13 +169,16 @@ def submit(conn: Conn, blobs: BlobStore, upload: Upload, *, max_attempts: int,
         check_job_config(config, check_corners(cams[0][0], config))
         sizes = [[(None, None)]]
     inputs: list[NewInput] = []
+    adopted: list[tuple[Path, str]] = []
     for ci, files in enumerate(cams):
         for idx, (f, (w, h)) in enumerate(zip(files, sizes[ci], strict=False)):
             if not f.synced:
                 fsync_file(f.tmp_path)
-            blobs.adopt(f.tmp_path, f.sha256)
+            adopted.append((f.tmp_path, f.sha256))
             inputs.append(NewInput(camera=ci, idx=idx, kind="image" if kind == "images" else "corners",
                                    name=f.name, sha256=f.sha256, size_bytes=f.size, width=w, height=h))
+    # a duplicate's temp file goes with the upload's temp dir, after the answer
+    blobs.adopt_many(adopted, leave_duplicates=True)
     cfg: dict[str, Any] = config.model_dump(mode="json")
     job = NewJob(mode=config.mode, input_kind=kind, config=cfg, inputs=inputs,
                  station=station if station is not None else config.station,

@@ -9,6 +9,7 @@ import hashlib
 import os
 import re
 import shutil
+import threading
 import uuid
 from collections.abc import AsyncIterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -26,6 +27,12 @@ from service.errors import ApiError, insufficient_storage, storage_trouble
 # After the limit is hit we keep reading (and discarding) up to this much more
 # so the client finishes sending and can read our 413; beyond it we just close.
 DRAIN_CAP_BYTES = 256 * 1024 * 1024
+# sha256 is the largest cost of receiving (~200-400 MB/s on one core here):
+# HASH_THREADS threads of each upload hash its files (one file each, several
+# at once) by reading them back from the page cache as they are written, in
+# blocks of HASH_BLOCK_BYTES (both release the GIL; memory stays flat).
+HASH_THREADS = 2
+HASH_BLOCK_BYTES = 256 * 1024
 
 
 @dataclass
@@ -84,8 +91,11 @@ class _Receiver:
         self._text: bytearray | None = None
         self._file: UploadedFile | None = None
         self._fh: BinaryIO | None = None
-        self._hash: hashlib._Hash | None = None
+        self._hash: _Hashing | None = None
         self.error: ApiError | None = None
+        # each file is hashed here, read back while it is written
+        self.hasher = ThreadPoolExecutor(max_workers=HASH_THREADS, thread_name_prefix="upload-hash")
+        self.hashings: list[_Hashing] = []
         # each finished file is fsync()ed here while the next one arrives
         self.syncer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="upload-fsync")
         self.synced: list[Future[None]] = []
@@ -136,7 +146,9 @@ class _Receiver:
             name = safe_name(opts[b"filename"].decode("utf-8", "replace"), f"{self._field}-{idx}")
             self._file = UploadedFile(self._field, name, self.tmp_dir / f"{idx:05d}.part")
             self._fh = open(self._file.tmp_path, "wb", buffering=0)  # chunks are large: no second copy
-            self._hash = hashlib.sha256()
+            self._hash = _Hashing(self._file)
+            self._hash.future = self.hasher.submit(self._hash.run)
+            self.hashings.append(self._hash)
         else:
             if self._field not in self.text_fields:
                 raise _Reject(ApiError(422, "invalid_request", f"unexpected form field {self._field!r}",
@@ -144,14 +156,14 @@ class _Receiver:
             self._text = bytearray()
 
     def on_part_data(self, data: bytes, start: int, end: int) -> None:
-        chunk = memoryview(data)[start:end]  # no copy: written and hashed in place
+        chunk = memoryview(data)[start:end]  # no copy: written in place
         if self._file is not None:
             assert self._fh is not None and self._hash is not None
+            n = len(chunk)
             while chunk:  # an unbuffered write may be short
                 chunk = chunk[self._fh.write(chunk) or 0:]
-            chunk = memoryview(data)[start:end]
-            self._hash.update(chunk)
-            self._file.size += len(chunk)
+            self._hash.advance(n)
+            self._file.size += n
             if self._file.size > self.max_file_bytes:
                 raise _Reject(ApiError(413, "file_too_large", f"file {self._file.name!r} exceeds the per-file "
                                        f"limit of {self.max_file_bytes} bytes",
@@ -167,11 +179,10 @@ class _Receiver:
         if self._file is not None:
             assert self._fh is not None and self._hash is not None
             self._fh.close()
-            self._fh = None
-            self._file.sha256 = self._hash.hexdigest()
+            self._hash.close()
             self.files.append(self._file)
-            self.synced.append(self.syncer.submit(_sync, self._file))
-            self._file = None
+            self.synced.append(self.syncer.submit(_sync_after, self._hash, self._file))
+            self._fh = self._hash = self._file = None
         elif self._text is not None:
             if self._field in self.fields:
                 raise _Reject(ApiError(422, "invalid_request", f"form field {self._field!r} given twice"))
@@ -182,6 +193,9 @@ class _Receiver:
             self._text = None
 
     def close(self) -> None:
+        """Stop: the open file is closed and every hashing stops."""
+        for hashing in self.hashings:
+            hashing.abort()
         if self._fh is not None:
             self._fh.close()
             self._fh = None
@@ -189,19 +203,80 @@ class _Receiver:
     def wait_synced_quietly(self) -> None:
         try:
             self.wait_synced()
-        except OSError:
+        except Exception:  # noqa: BLE001 - the upload failed already; this only waits for the threads
             pass
 
     def wait_synced(self) -> None:
-        """Block until every finished file is on disk (raises what fsync raised)."""
+        """Block until every finished file is hashed and on disk (raises what
+        hashing or fsync raised)."""
         try:
             for fut in self.synced:
                 fut.result()
         finally:
             self.syncer.shutdown(wait=True)
+            self.hasher.shutdown(wait=True)
 
 
-def _sync(f: UploadedFile) -> None:
+class _Hashing:
+    """The sha256 of one file part, computed in a hash thread by reading the
+    file back (from the page cache) as the event loop writes it."""
+
+    def __init__(self, f: UploadedFile) -> None:
+        self.f = f
+        self.cond = threading.Condition()
+        self.written = 0
+        self.closed = False  # all of it written and the file closed
+        self.aborted = False
+        self.future: Future[None] | None = None
+
+    def advance(self, n: int) -> None:
+        with self.cond:
+            self.written += n
+            self.cond.notify()
+
+    def close(self) -> None:
+        with self.cond:
+            self.closed = True
+            self.cond.notify()
+
+    def abort(self) -> None:
+        with self.cond:
+            self.aborted = True
+            self.cond.notify()
+
+    def run(self) -> None:
+        h = hashlib.sha256()
+        buf = memoryview(bytearray(HASH_BLOCK_BYTES))
+        pos = 0
+        fd = os.open(self.f.tmp_path, os.O_RDONLY)
+        try:
+            while True:
+                with self.cond:
+                    while pos >= self.written and not self.closed and not self.aborted:
+                        self.cond.wait()
+                    if self.aborted:
+                        return
+                    end, closed = self.written, self.closed
+                while pos < end:
+                    n = os.preadv(fd, [buf[:min(HASH_BLOCK_BYTES, end - pos)]], pos)
+                    if n <= 0:
+                        raise OSError(f"{self.f.tmp_path}: short read at {pos} of {end} bytes")
+                    h.update(buf[:n])
+                    pos += n
+                if closed:
+                    break
+        finally:
+            os.close(fd)
+        self.f.sha256 = h.hexdigest()
+
+    def result(self) -> None:
+        """Wait until hashed (raises what hashing raised)."""
+        assert self.future is not None
+        self.future.result()
+
+
+def _sync_after(hashing: _Hashing, f: UploadedFile) -> None:
+    hashing.result()  # raises what the hashing raised
     fsync_file(f.tmp_path)
     f.synced = True
 

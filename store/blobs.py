@@ -8,6 +8,8 @@ import hashlib
 import os
 import re
 import uuid
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import BinaryIO
 
@@ -91,6 +93,26 @@ class BlobStore:
         _fsync_dir(dest.parent)
         return dest
 
+    def adopt_many(self, items: Iterable[tuple[Path, str]], *, leave_duplicates: bool = False) -> None:
+        """:meth:`adopt` for many fsynced temp files ``(tmp, sha256)``: all
+        are renamed, then their directories are fsynced at once, in parallel
+        (the journal commits them together: ~5 ms for 20 files here, ~70 ms
+        one after the other). ``leave_duplicates``: a temp file whose blob
+        exists already is left in place for the caller to remove (an upload
+        removes its temp directory after answering)."""
+        dirs: set[Path] = set()
+        for tmp, sha in items:
+            dest = self.path(sha)
+            if dest.is_file():
+                if not leave_duplicates:
+                    tmp.unlink(missing_ok=True)
+                os.utime(dest)
+                continue
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(tmp, dest)
+            dirs.add(dest.parent)
+        _fsync_dirs(dirs)
+
     def read_bytes(self, sha256: str) -> bytes:
         return self.path(sha256).read_bytes()
 
@@ -140,3 +162,13 @@ def _fsync_dir(d: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _fsync_dirs(dirs: set[Path]) -> None:
+    if len(dirs) <= 1:
+        for d in dirs:
+            _fsync_dir(d)
+        return
+    with ThreadPoolExecutor(max_workers=min(16, len(dirs)), thread_name_prefix="blob-dir-fsync") as pool:
+        for fut in [pool.submit(_fsync_dir, d) for d in dirs]:
+            fut.result()

@@ -98,6 +98,13 @@ def probe_header_bytes(data: bytes, name: str = "image", max_pixels: int | None 
     return probe_header(io.BytesIO(data), len(data), name, max_pixels)
 
 
+def warm_up() -> None:
+    """Import Pillow's common format plugins now (it does so at the first
+    image it opens, ~0.15 s): a server calls this at start so its first
+    upload does not pay for it."""
+    PIL.Image.preinit()
+
+
 def probe_header(f: BinaryIO, size: int, name: str = "image", max_pixels: int | None = None) -> ImageHeader:
     """Check an encoded image from its header (no pixel is decoded).
 

@@ -12,6 +12,7 @@ import anyio
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
+from starlette.background import BackgroundTask
 
 from service.auth import ReadKey, SubmitKey, check_station_claim, list_station, visible_job
 from service.deps import BlobsDep, ConnDep, SettingsDep
@@ -83,17 +84,20 @@ async def create_calibration(
         done = await run_in_threadpool(_submit)
         log.info("upload %s: %.1f MB received in %.2f s, checked and stored in %.2f s", done.job_id,
                  upload.body_bytes / 1e6, t1 - t0, time.perf_counter() - t1)
-    finally:
+        status = 202 if done.created else 200
+        conn = connect(settings.db_url)
+        try:
+            job = get_job(conn, done.job_id)
+        finally:
+            conn.close()
+        assert job is not None
+    except BaseException:
         upload.cleanup()
-    status = 202 if done.created else 200
-    conn = connect(settings.db_url)
-    try:
-        job = get_job(conn, done.job_id)
-    finally:
-        conn.close()
-    assert job is not None
+        raise
+    # the temp dir (what is left in it: duplicates of stored blobs) is removed
+    # after the answer is sent: deleting 100 MB takes ~0.1 s here
     return JSONResponse({"id": job.id, "status": job.status}, status_code=status,
-                        headers={"Location": f"{API}/{job.id}"})
+                        headers={"Location": f"{API}/{job.id}"}, background=BackgroundTask(upload.cleanup))
 
 
 def time_param(name: str, value: str | None) -> float | None:
