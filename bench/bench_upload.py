@@ -6,6 +6,9 @@ temp data dir, uploads 20 x ~5 MB valid JPEG images in one multipart request
 process's RSS: idle, peak while receiving (sampled every 10 ms, and the
 kernel's VmHWM high-water mark), and the peak growth relative to the upload
 size. A server that buffered whole uploads would grow by >= the upload size.
+It prints the server's CPU seconds per upload too (all its threads): on a
+loaded machine the rate says more about the other work than about the
+server, its CPU time less so.
 
 Baseline of the same run: the same bytes sent by the same client machinery
 over a plain loopback TCP socket to a receiver that reads them into a file
@@ -41,6 +44,13 @@ def _rss_kb(pid: int, field: str = "VmRSS") -> int:
             if line.startswith(field + ":"):
                 return int(line.split()[1])
     raise RuntimeError(f"no {field} for pid {pid}")
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds the process has used so far."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def make_images(d: Path, n: int, mb: float, seed: int = 0) -> list[Path]:
@@ -153,7 +163,7 @@ def main() -> int:
                     time.sleep(0.1)
             idle_kb = _rss_kb(proc.pid)
             print(f"upload: {a.images} images, {total / 1e6:.1f} MB per request; server idle RSS {idle_kb / 1024:.1f} MiB")
-            rates, peaks, raw = [], [], []
+            rates, peaks, raw, cpus = [], [], [], []
             for rep in range(a.repeat):
                 raw.append(raw_socket_rate(imgs, tmp / "sink.bin"))
                 peak = [0]
@@ -166,18 +176,19 @@ def main() -> int:
 
                 th = threading.Thread(target=sample)
                 th.start()
-                t0 = time.perf_counter()
+                c0, t0 = _cpu_s(proc.pid), time.perf_counter()
                 status, body = post_multipart(url + "/api/v1/calibrations", auth,
                                               {"config": json.dumps({"board": "chessboard:9x6:0.025"})},
                                               [("images", p, "image/jpeg") for p in imgs])
                 dt = time.perf_counter() - t0
+                cpus.append(_cpu_s(proc.pid) - c0)
                 stop.set()
                 th.join()
                 assert status == 202, body
                 rates.append(total / 1e6 / dt)
                 peaks.append(peak[0])
                 print(f"  run {rep + 1}: raw socket {raw[-1]:.0f} MB/s; upload {dt:.2f} s, {total / 1e6 / dt:.1f} MB/s, "
-                      f"peak RSS {peak[0] / 1024:.1f} MiB "
+                      f"server CPU {cpus[-1]:.2f} s, peak RSS {peak[0] / 1024:.1f} MiB "
                       f"(+{(peak[0] - idle_kb) / 1024:.1f} MiB over idle)")
             hwm = _rss_kb(proc.pid, "VmHWM")
             growth = (max(peaks) - idle_kb) * 1024
@@ -185,6 +196,8 @@ def main() -> int:
             print(f"throughput: median {med:.1f} MB/s (header check of every image, fsync, blob store and the DB "
                   f"transaction); raw loopback socket median {raw_med:.0f} MB/s in the same run "
                   f"(upload = {med / raw_med:.2f} x raw); target 300 MB/s: {'met' if med >= 300 else 'MISSED'}")
+            print(f"server CPU per upload: median {sorted(cpus)[len(cpus) // 2]:.2f} s (user + system, all its "
+                  f"threads; load average {os.getloadavg()[0]:.1f})")
             print(f"server peak RSS {max(peaks) / 1024:.1f} MiB (VmHWM {hwm / 1024:.1f} MiB); growth while "
                   f"receiving = {growth / total:.2f} x the upload size "
                   f"({'streams to disk' if growth < 0.5 * total else 'HOLDS UPLOADS IN MEMORY'})")

@@ -1,6 +1,8 @@
 """Streaming multipart/form-data receiver: file parts go straight to temp
-files on the data-dir filesystem (sha256 computed on the way), small text
-fields are kept in memory up to a cap. The whole body is never in memory,
+files on the data-dir filesystem (their sha256 computed by two threads that
+read them back from the page cache as they are written: hashing is the
+largest cost and runs beside the event loop), small text fields are kept in
+memory up to a cap. The whole body is never in memory,
 and the size limit is enforced while the bytes arrive (413 at the first
 byte over it, not after)."""
 from __future__ import annotations

@@ -11,8 +11,8 @@ from typing import Annotated, Literal
 import anyio
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
-from starlette.concurrency import run_in_threadpool
 from starlette.background import BackgroundTask
+from starlette.concurrency import run_in_threadpool
 
 from service.auth import ReadKey, SubmitKey, check_station_claim, list_station, visible_job
 from service.deps import BlobsDep, ConnDep, SettingsDep
