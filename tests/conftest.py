@@ -41,7 +41,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             keep.append(item)
     if drop:
         config.hook.pytest_deselected(items=drop)
-        items[:] = keep
+    # files holding a slow test first (stable otherwise): under pytest-xdist
+    # (scripts/test.sh runs -n N --dist loadfile) a long test that starts last
+    # would run alone at the end
+    slow_files = {item.path for item in keep if item.get_closest_marker("slow")}
+    items[:] = sorted(keep, key=lambda item: item.path not in slow_files)
 
 
 def pg_admin_connect():

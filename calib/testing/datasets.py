@@ -67,8 +67,11 @@ def detect_cached(images: list[tuple[str, np.ndarray]], board: BoardSpec) -> lis
         with open(path, "rb") as f:
             return pickle.load(f)
     obs = detect_images([ImageInput(n, pixels=g) for n, g in images], board)
-    with open(path, "wb") as f:
+    # written whole then renamed: parallel test processes may fill the same entry
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
         pickle.dump(obs, f)
+    os.replace(tmp, path)
     return obs
 
 

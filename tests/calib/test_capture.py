@@ -3,6 +3,8 @@ the warm incremental solve lands where a cold solve of the same views does,
 and the next pose asked for is one the operator can show."""
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -17,6 +19,18 @@ from calib.testing.synthetic import board_poses, render_view, synthetic_views, t
 from calib.types import ViewObservation
 
 BOARD = "chessboard:10x7:0.03"
+
+
+def _fed_session(lensmodel: str, n: int, seed: int, noise_px: float,
+                 **config: Any) -> tuple[CaptureSession, list[ViewObservation], Any]:
+    """A capture session on the 640x480 truth model of ``lensmodel`` fed ``n``
+    synthetic views one at a time: (session, the views, the truth model)."""
+    model = truth_model(lensmodel, (640, 480))
+    views, _ = synthetic_views(model, parse_board(BOARD), n, seed=seed, noise_px=noise_px)
+    s = CaptureSession(CalibrationConfig(board=BOARD, **config))
+    for v in views:
+        s.add_views([v])
+    return s, views, model
 
 
 def test_edge_blur_measures_the_gaussian_applied() -> None:
@@ -62,11 +76,7 @@ def test_pose_changes_vectorised_equals_pose_change() -> None:
 
 def test_warm_incremental_solve_matches_cold_solve() -> None:
     board = parse_board(BOARD)
-    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
-    views, _ = synthetic_views(model, board, 14, seed=5, noise_px=0.2)
-    s = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"}))
-    for v in views:
-        s.add_views([v])
+    s, views, model = _fed_session("LENSMODEL_OPENCV8", 14, seed=5, noise_px=0.2, subset={"method": "none"})
     held = s.cameras[0].views
     assert s.views == len(held) >= 12  # random poses: one may be refused as too close
     warm = s.cameras[0].solution
@@ -85,12 +95,8 @@ def test_live_assessment_agrees_with_the_jobs() -> None:
     from calib.quality.assess import assess_camera
 
     board = parse_board(BOARD)
-    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
-    views, _ = synthetic_views(model, board, 10, seed=6, noise_px=0.2)
-    cfg = CalibrationConfig(board=BOARD, subset={"method": "none"})
-    s = CaptureSession(cfg)
-    for v in views:
-        s.add_views([v])
+    s, views, _ = _fed_session("LENSMODEL_OPENCV8", 10, seed=6, noise_px=0.2, subset={"method": "none"})
+    cfg = s.config
     cam = s.cameras[0]
     assert cam.quality is not None and cam.solution is not None and cam.views
     full, _ = assess_camera(cam.solution, cam.views, board, cfg)
@@ -116,7 +122,7 @@ def test_next_pose_fits_the_image_and_is_new() -> None:
     model = truth_model("LENSMODEL_OPENCV4", (640, 480))
     views, _ = synthetic_views(model, board, 8, seed=6, noise_px=0.1)
     s = CaptureSession(CalibrationConfig(board=BOARD, lensmodel="LENSMODEL_OPENCV4"))
-    for v in views:
+    for v in views:  # fed by hand: the proposal is checked after every view
         s.add_views([v])
         np_ = s.state()["next_pose"]
         assert np_ is not None and len(np_["outline_px"]) == 4
@@ -141,11 +147,7 @@ def test_batched_candidate_ranking_equals_guidance_one_by_one() -> None:
     from calib.testing.synthetic import project_corners
 
     board = parse_board(BOARD)
-    model = truth_model("LENSMODEL_OPENCV8", (640, 480))
-    views, _ = synthetic_views(model, board, 8, seed=8, noise_px=0.2)
-    s = CaptureSession(CalibrationConfig(board=BOARD, subset={"method": "none"}))
-    for v in views:
-        s.add_views([v])
+    s, _, model = _fed_session("LENSMODEL_OPENCV8", 8, seed=8, noise_px=0.2, subset={"method": "none"})
     cam = s.cameras[0]
     assert cam.extras is not None and cam.quality is not None
     ctx = cam.extras["uncertainty_context"]
