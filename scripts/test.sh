@@ -5,6 +5,10 @@
 #   scripts/test.sh [--db=both|sqlite|postgresql] [pytest args...]
 # PostgreSQL: CALSVC_TEST_PG (default postgresql://postgres@127.0.0.1:5432/postgres);
 # unreachable is a failure, never a skip.
+# Tests run in CALSVC_TEST_PROCS parallel processes (pytest-xdist, default 3:
+# most tests wait on servers, workers and subprocesses, so 3 fill 2 cores),
+# a file per process at a time (module fixtures are built once), in collection
+# order (tests/conftest.py puts the files with slow tests first); 0 = serial.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh --test
@@ -25,12 +29,15 @@ if [[ $db != sqlite ]]; then
   fi
   rm -f /tmp/calsvc-pg-check.$$
 fi
+procs="${CALSVC_TEST_PROCS:-3}"
+par=()
+[[ $procs != 0 ]] && par=(-n "$procs" --dist loadfile --no-loadscope-reorder)
 rc=0
 case "$db" in
-  sqlite|postgresql) exec .venv/bin/pytest --db="$db" "${args[@]}" ;;
+  sqlite|postgresql) exec .venv/bin/pytest --db="$db" "${par[@]}" "${args[@]}" ;;
   both)
-    .venv/bin/pytest --db=sqlite "${args[@]}" || rc=$?
-    .venv/bin/pytest --db=postgresql "${args[@]}" || rc=$((rc ? rc : $?))
+    .venv/bin/pytest --db=sqlite "${par[@]}" "${args[@]}" || rc=$?
+    .venv/bin/pytest --db=postgresql "${par[@]}" "${args[@]}" || rc=$((rc ? rc : $?))
     exit $rc ;;
   *) echo "test.sh: --db must be both, sqlite or postgresql" >&2; exit 2 ;;
 esac

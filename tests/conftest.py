@@ -15,6 +15,9 @@ REPO = Path(__file__).resolve().parent.parent
 # the packages whose tests talk to a database: run on every backend (--db)
 DB_TEST_DIRS = ("store", "worker", "service", "hardening", "followups")
 DB_TEST_FILES = ("cli/test_cli_demo.py",)
+# the longest files (minutes each, mostly waiting on processes), started first
+LONGEST_FILES = ("hardening/test_kill.py", "cli/test_fresh_setup.py", "cli/test_install_outside_checkout.py",
+                 "hardening/test_backup.py", "worker/test_kill.py")
 PG_ADMIN_URL = os.environ.get("CALSVC_TEST_PG", "postgresql://postgres@127.0.0.1:5432/postgres")
 
 
@@ -42,10 +45,16 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     if drop:
         config.hook.pytest_deselected(items=drop)
     # files holding a slow test first (stable otherwise): under pytest-xdist
-    # (scripts/test.sh runs -n N --dist loadfile) a long test that starts last
+    # (scripts/test.sh: -n N --dist loadfile --no-loadscope-reorder) a long test that starts last
     # would run alone at the end
     slow_files = {item.path for item in keep if item.get_closest_marker("slow")}
-    items[:] = sorted(keep, key=lambda item: item.path not in slow_files)
+
+    def order(item: pytest.Item) -> tuple[int, int]:
+        rel = Path(str(item.path)).resolve().relative_to(tests_dir).as_posix()
+        longest = LONGEST_FILES.index(rel) if rel in LONGEST_FILES else len(LONGEST_FILES)
+        return longest, item.path not in slow_files
+
+    items[:] = sorted(keep, key=order)
 
 
 def pg_admin_connect():

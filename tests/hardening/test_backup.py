@@ -6,6 +6,8 @@ non-empty targets are refused."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 from pathlib import Path
 
 import cv2
@@ -55,6 +57,11 @@ def test_backup_refuses_postgresql(tmp_path: Path, pg_database: str, monkeypatch
     assert not (tmp_path / "b").exists() or not any((tmp_path / "b").iterdir())
 
 
+def _child_pids(pid: int) -> list[int]:
+    """The direct child processes of ``pid`` (Linux /proc)."""
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
 @pytest.mark.slow
 def test_backup_restore_round_trip(tmp_path: Path, datasets) -> None:
     data = tmp_path / "data"
@@ -74,10 +81,20 @@ def test_backup_restore_round_trip(tmp_path: Path, datasets) -> None:
             assert [finals[j]["status"] for j in done_ids] == ["succeeded"] * 3 + ["failed"]
             link = c.get(f"/api/v1/calibrations/{done_ids[0]}/report-link").json()["path"]
             before = {jid: _snapshot(c, jid) for jid in done_ids}
-            # a job still queued/running while the backup is taken (online backup)
-            pending = submit(c, image_files(left_images(datasets, 6, 2))).json()["id"]
-            dest = tmp_path / "backup"
-            out = calsvc("backup", str(dest), "--data-dir", str(data), cwd=tmp_path)
+            # a job still queued while the backup is taken (online backup): the
+            # server's workers are stopped meanwhile, else the job may finish before
+            # the backup command has started on a loaded machine
+            workers = _child_pids(srv.proc.pid)
+            assert workers, "the server runs no worker process"
+            for pid in workers:
+                os.kill(pid, signal.SIGSTOP)
+            try:
+                pending = submit(c, image_files(left_images(datasets, 6, 2))).json()["id"]
+                dest = tmp_path / "backup"
+                out = calsvc("backup", str(dest), "--data-dir", str(data), cwd=tmp_path)
+            finally:
+                for pid in workers:
+                    os.kill(pid, signal.SIGCONT)
             rep = json.loads(out.stdout)
             assert rep["jobs"] == 5 and rep["results"] == 3, rep
             pending_final = wait_done(c, pending)
