@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import mrcal
 import numpy as np
-from scipy.optimize import least_squares
 
 from calib.mono.opencv_fisheye import kb_project
 
@@ -66,6 +65,7 @@ def fit_projection(
     """Fit ``target`` (an mrcal LENSMODEL_OPENCV* / LENSMODEL_PINHOLE name,
     or "OPENCV_FISHEYE" for Kannala-Brandt) to the source mrcal model's
     projection over the imager."""
+    from scipy.optimize import least_squares  # imported where used: scipy.optimize is slow to import
     q, v = _samples(src_lensmodel, np.asarray(src_intrinsics, float), imagersize)
     core = np.asarray(src_intrinsics[:4], dtype=float)
     if target == "OPENCV_FISHEYE":

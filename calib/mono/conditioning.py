@@ -23,7 +23,6 @@ from typing import Any
 
 import mrcal
 import numpy as np
-from scipy.optimize import least_squares
 
 from calib.errors import SolveError
 
@@ -115,6 +114,7 @@ def solve_with_priors(inputs: dict[str, Any], *, sigma_ratio: float = SQUARE_PIX
     further outlier rejection. The priors are weighed against the board
     residuals' current RMS. Returns {"sigma_px", "sigma_ratio",
     "sigma_centre", "nfev", "cost"}. Raises SolveError."""
+    from scipy.optimize import least_squares  # imported where used: scipy.optimize is slow to import
     sigma_px = board_noise_px(inputs)
     b0 = mrcal.optimizer_callback(**inputs, no_jacobian=True, no_factorization=True)[0]
     scale = _packed_scale(inputs, b0)

@@ -29,7 +29,6 @@ from typing import Any
 import cv2
 import mrcal
 import numpy as np
-from scipy.optimize import least_squares
 
 from calib.boards import BoardSpec
 from calib.errors import SolveError
@@ -92,6 +91,7 @@ def fit_mrcal_approximation(
     Returns (cameramodel, {"lensmodel", "fit_rms_px", "fit_max_px",
     "max_theta_deg"}).
     """
+    from scipy.optimize import least_squares  # imported where used: scipy.optimize is slow to import
     th_max = min(max_theta_rad, np.radians(APPROX_MAX_THETA_DEG))
     th, ph = np.meshgrid(np.linspace(0, th_max, 30), np.linspace(0, 2 * np.pi, 48, endpoint=False))
     v = np.stack((np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)), axis=-1).reshape(-1, 3)
@@ -178,6 +178,7 @@ MAX_INIT_THETA_DEG = 88.0
 def fit_kb_to_rays(p: np.ndarray, q: np.ndarray, core: np.ndarray) -> np.ndarray:
     """Kannala-Brandt intrinsics (8,) fitted to pixels q (M, 2) of rays p
     (M, 3), starting from core (fx, fy, cx, cy) and k = 0."""
+    from scipy.optimize import least_squares  # imported where used: scipy.optimize is slow to import
     x0 = np.concatenate((np.asarray(core, dtype=np.float64)[:4], np.zeros(4)))
     sol = least_squares(lambda x: (kb_project(p, x) - q).ravel(), x0, method="lm", max_nfev=2000)
     return sol.x

@@ -29,7 +29,6 @@ from typing import Any
 
 import mrcal
 import numpy as np
-from scipy import stats
 
 from calib.quality.fit import fit_statistics, solution_free_parameters, solution_residuals
 from calib.quality.uncertainty import build_context, grid_points, projection_covariance, worst_direction_stdev
@@ -93,6 +92,7 @@ def compare_halves(sol0: CameraSolution, sol1: CameraSolution, distance_m: float
                    confidence: float = 0.95, sigma_px: float | None = None) -> dict[str, Any]:
     """The cross_validation document (module docstring) of two solved halves
     (mrcal models with optimization_inputs)."""
+    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     oi0, oi1 = _optimization_inputs(sol0), _optimization_inputs(sol1)
     if sol0.model is None or sol1.model is None or oi0 is None or oi1 is None:
         return {"available": False, "reason": "the halves' solves keep no optimization inputs (mrcal backend needed)"}

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from calib.types import CameraSolution
 
@@ -36,6 +35,7 @@ class FitStats:
 def fit_statistics(residuals: np.ndarray, n_params: int, sigma_px: float | None = None) -> FitStats:
     """residuals: (M,) per-coordinate residuals in px (NaNs dropped);
     n_params: free parameters of the fit; sigma_px: prior, None to estimate."""
+    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     r = np.asarray(residuals, float).ravel()
     r = r[np.isfinite(r)]
     m = int(r.size)

@@ -15,7 +15,6 @@ points of a 25 x 25 grid over the image that lie in the region of interest
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
 
 from calib.quality.uncertainty import (
     UncertaintyContext,
@@ -28,6 +27,7 @@ from calib.quality.uncertainty import (
 
 def student_beta(alpha: float, nu: int) -> float:
     """Two-sided Student-t quantile t_inv(1 - alpha/2, nu)."""
+    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     return float(stats.t.ppf(1.0 - alpha / 2.0, nu))
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from calib.selfcal.geometry import RectifiedGeometry, predict_vr
 
@@ -73,6 +72,7 @@ class SelfcalFit:
 def fit(geom: RectifiedGeometry, corr: np.ndarray, phi0: np.ndarray, sigma_px: float,
         max_iter: int = 20) -> SelfcalFit:
     """Solve and compute chi2 = RSS / sigma^2, nu = N - 3, C = 1 - CDF_chi2."""
+    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     phi = lm_solve(geom, corr, phi0, max_iter)
     r, j = residuals(geom, phi, corr, True)
     n = corr.shape[-2]
@@ -93,6 +93,7 @@ def band_halfwidth(geom: RectifiedGeometry, f: SelfcalFit, ul: np.ndarray, vl: n
     disparities ud; beta = t_inv(1 - alpha/2, nu), alpha = 1 - confidence.
     c = g Sigma_u g' with the unweighted covariance (spec); weighted_c=True
     uses the paper's weighted form c = sigma^2 g Sigma_u g' (for Table 1)."""
+    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     _, g = predict_vr(geom, f.phi, ul, vl, ul - ud, with_jacobian=True)
     c = np.sum((g @ f.cov_u) * g, axis=-1)
     if weighted_c:
