@@ -5,10 +5,11 @@
 #   scripts/test.sh [--db=both|sqlite|postgresql] [pytest args...]
 # PostgreSQL: CALSVC_TEST_PG (default postgresql://postgres@127.0.0.1:5432/postgres);
 # unreachable is a failure, never a skip.
-# Tests run in CALSVC_TEST_PROCS parallel processes (pytest-xdist, default 3:
-# most tests wait on servers, workers and subprocesses, so 3 fill 2 cores),
-# a file per process at a time (module fixtures are built once), in collection
-# order (tests/conftest.py puts the files with slow tests first); 0 = serial.
+# CALSVC_TEST_PROCS=N runs each pass in N processes (pytest-xdist, a file per
+# process, the collection order kept: tests/conftest.py puts the longest files
+# first). Default 0, one process: on 2 cores 3 processes took longer (19 min
+# against ~13 for the SQLite pass: each process starts its own servers and
+# workers, and the tests are CPU-bound).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh --test
@@ -29,7 +30,7 @@ if [[ $db != sqlite ]]; then
   fi
   rm -f /tmp/calsvc-pg-check.$$
 fi
-procs="${CALSVC_TEST_PROCS:-3}"
+procs="${CALSVC_TEST_PROCS:-0}"
 par=()
 [[ $procs != 0 ]] && par=(-n "$procs" --dist loadfile --no-loadscope-reorder)
 rc=0

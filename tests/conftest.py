@@ -45,7 +45,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     if drop:
         config.hook.pytest_deselected(items=drop)
     # files holding a slow test first (stable otherwise): under pytest-xdist
-    # (scripts/test.sh: -n N --dist loadfile --no-loadscope-reorder) a long test that starts last
+    # (CALSVC_TEST_PROCS in scripts/test.sh) a long test that starts last
     # would run alone at the end
     slow_files = {item.path for item in keep if item.get_closest_marker("slow")}
 

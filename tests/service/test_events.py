@@ -35,10 +35,19 @@ def test_events_stream_until_terminal(server: Server, datasets: Path) -> None:
     statuses = [d["status"] for k, d in events if k == "status"]
     assert statuses[-1] == "succeeded" and "running" in statuses
     assert statuses == sorted(statuses, key=["queued", "running", "succeeded"].index)  # never goes back
-    detect = [d["progress"] for k, d in events if d.get("progress", {}).get("stage") == "detect"]
-    assert detect and detect[-1]["total"] == 5
-    dones = [p["done"] for p in detect]
-    assert dones == sorted(dones)
+    # progress is streamed as the stream's polls see it (a stage shorter than a
+    # poll, e.g. detecting 5 images, may be skipped): stages appear in pipeline
+    # order, counts only grow within a stage, and totals are the job's
+    progress = [d["progress"] for _, d in events if (d.get("progress") or {}).get("stage")]
+    assert [k for k, _ in events].count("progress") >= 1 and progress
+    order = ["load", "detect", "subset", "solve", "quality", "report"]
+    firsts = list(dict.fromkeys(p["stage"] for p in progress))
+    assert firsts == sorted(firsts, key=order.index), firsts
+    for stage in firsts:
+        dones = [p["done"] for p in progress if p["stage"] == stage]
+        assert dones == sorted(dones), (stage, dones)
+    assert all(p["total"] == 5 for p in progress if p["stage"] == "detect")
+    assert progress[-1]["stage"] == "report" and progress[-1]["done"] == progress[-1]["total"] == 1
     final = events[-1][1]
     assert final["id"] == jid and final["status"] == "succeeded" and final["result"]["cameras"]
 
