@@ -84,20 +84,24 @@ async def create_calibration(
         done = await run_in_threadpool(_submit)
         log.info("upload %s: %.1f MB received in %.2f s, checked and stored in %.2f s", done.job_id,
                  upload.body_bytes / 1e6, t1 - t0, time.perf_counter() - t1)
-        status = 202 if done.created else 200
-        conn = connect(settings.db_url)
-        try:
-            job = get_job(conn, done.job_id)
-        finally:
-            conn.close()
-        assert job is not None
+        if done.created:
+            # the state it was created in: a worker may have claimed it already
+            status, job_status = 202, "queued"
+        else:  # an Idempotency-Key replay: the job as it is now
+            conn = connect(settings.db_url)
+            try:
+                job = get_job(conn, done.job_id)
+            finally:
+                conn.close()
+            assert job is not None
+            status, job_status = 200, job.status
     except BaseException:
         upload.cleanup()
         raise
     # the temp dir (what is left in it: duplicates of stored blobs) is removed
     # after the answer is sent: deleting 100 MB takes ~0.1 s here
-    return JSONResponse({"id": job.id, "status": job.status}, status_code=status,
-                        headers={"Location": f"{API}/{job.id}"}, background=BackgroundTask(upload.cleanup))
+    return JSONResponse({"id": done.job_id, "status": job_status}, status_code=status,
+                        headers={"Location": f"{API}/{done.job_id}"}, background=BackgroundTask(upload.cleanup))
 
 
 def time_param(name: str, value: str | None) -> float | None:
