@@ -78,7 +78,8 @@ def test_rerun_other_lens_model_reuses_corners(dserver: Server, parent: dict) ->
     assert child["result"]["provenance"]["detector_calls"] == 0
     assert _detect_rows(dserver, child["id"]) == []
     assert child["result"]["provenance"]["corners_source"] == f"parent:{parent['id']}"
-    assert pre_child < 0.5 * pre_parent  # no detection (measured 0.05 s vs 1.3 s for 8 640x480 images)
+    # the claim -> solve times are printed, not asserted: with detector v4 the parent's 8 detections take
+    # ~0.3 s, within the noise of a loaded CI machine; detector_calls and the detect rows above prove no re-detection
     # no re-upload: the child's inputs are the parent's blobs
     conn = db(dserver)
     try:
