@@ -1,9 +1,10 @@
 """Crash test with real processes (docs/hardening.md), on the run's store backend
 (--db): 50 small jobs (4 real images each) submitted round-robin to 2 API
 servers on one data dir / database into 3 `calsvc worker` processes while the test
-SIGKILLs a worker holding a job every 2.5-5 s (seeded; at most 8 kills to
-bound the run) and restarts it, as the supervisor would, and SIGKILLs the API
-server once in the middle of an upload.
+SIGKILLs a worker holding a job at 8 points of the submission (seeded choice
+of the worker; the kill waits until some worker holds a job, so all 8 land
+mid-job however fast the jobs are) and restarts it, as the supervisor would,
+and SIGKILLs the API server once in the middle of an upload.
 
 Afterwards: every job is in exactly one terminal state (all succeeded), none
 lost, none with two result sets, every input blob intact, PRAGMA
@@ -22,7 +23,6 @@ import random
 import signal
 import socket
 import subprocess
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -48,8 +48,11 @@ N_JOBS = 50
 N_WORKERS = 3
 LEASE_S = 2.0
 SEED = 8
-KILL_EVERY_S = (2.5, 5.0)
-MAX_KILLS = 8  # bounds the run: a worker needs ~5 s to start on a loaded 2-core machine
+MAX_KILLS = 8
+# after submitting these jobs the test SIGKILLs a busy worker: a timer-driven killer missed kills once
+# the jobs got fast (50 jobs done in ~15 s with detector v4)
+KILL_AFTER_JOB = (3, 9, 15, 21, 28, 34, 40, 45)
+KILL_WAIT_S = 60.0  # a replacement worker needs ~5 s to start on a loaded 2-core machine
 WORKER_ENV = {**BASE_ENV, "CALSVC_LEASE_SECONDS": str(LEASE_S), "CALSVC_POLL_SECONDS": "0.1"}
 
 
@@ -219,21 +222,28 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
     workers = Workers(data, N_WORKERS, tmp_path)
     rng = random.Random(SEED)
     ids: dict[str, str] = {}
-    stop = threading.Event()
-    errors: list[BaseException] = []
 
-    def killer() -> None:
+    def unfinished() -> int:
+        conn = _db(data)
         try:
-            while workers.kills < MAX_KILLS and not stop.wait(rng.uniform(*KILL_EVERY_S)):
-                # no worker holds a job right now (all restarting): look again soon, so all 8 land
-                while not workers.kill_one(rng) and not stop.wait(0.2):
-                    pass
-        except BaseException as e:  # noqa: BLE001 - surfaced by the main thread
-            errors.append(e)
+            return conn.execute("SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')").fetchone()[0]
+        finally:
+            conn.close()
 
-    kt = threading.Thread(target=killer, daemon=True)
-    kt.start()
+    def kill_a_busy_worker() -> bool:
+        """SIGKILL a worker holding a job, waiting for one while jobs are left;
+        False when every job finished first (the kill moves to the next job)."""
+        deadline = time.monotonic() + KILL_WAIT_S
+        while not workers.kill_one(rng):
+            if not unfinished():
+                return False
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no worker held a job for {KILL_WAIT_S} s (kill {workers.kills + 1})")
+            time.sleep(0.02)
+        return True
+
     t0 = time.monotonic()
+    pending_kills = 0
     try:
         for k in range(N_JOBS):
             srv = servers[k % 2]
@@ -247,23 +257,18 @@ def test_kill_workers_and_server_lose_nothing(tmp_path: Path, datasets: Path) ->
                 assert n_before == k
                 srv = servers[k % 2] = start_server(data, workers=0, env_extra=srv_env)
             ids[f"job-{k}"] = _post(srv.url, token, _job_files(datasets, k), f"job-{k}", k)
-
-        def killer_ok() -> None:
-            if errors:
-                raise errors[0]
-
-        _wait_all_terminal(data, list(ids.values()), 360, killer_ok)  # PostgreSQL: 10 s stalled wait per kill
+            pending_kills += k in KILL_AFTER_JOB
+            if pending_kills and kill_a_busy_worker():
+                pending_kills -= 1
+        _wait_all_terminal(data, list(ids.values()), 360)  # PostgreSQL: 10 s stalled wait per kill
     except BaseException:
         for s in servers:
             s.proc.kill()
         raise
     finally:
-        stop.set()
-        kt.join(10)
         workers.kill_all()
     elapsed = time.monotonic() - t0
-    assert not errors, errors
-    assert workers.kills == MAX_KILLS, workers.kills  # the acceptance's 8 worker SIGKILLs, all mid-job
+    assert workers.kills == MAX_KILLS == len(KILL_AFTER_JOB), workers.kills  # the acceptance's 8 worker SIGKILLs, all mid-job
     jobs = _check_store(data, set(ids.values()))
     assert [j["status"] for j in jobs].count("succeeded") == N_JOBS, [(j["id"], j["error_code"]) for j in jobs]
     assert sum(j["attempts"] for j in jobs) > N_JOBS  # some jobs really were interrupted and redone
