@@ -57,6 +57,26 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     items[:] = sorted(keep, key=order)
 
 
+_FILE_SECONDS: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    # setup + call + teardown of every test, summed per file (module fixtures land on the file's first test)
+    _FILE_SECONDS[report.nodeid.split("::", 1)[0]] = _FILE_SECONDS.get(report.nodeid.split("::", 1)[0], 0.0) + \
+        report.duration
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    """The 15 files that took longest (setup + call + teardown summed; with
+    xdist only the controller's view, which is the same sums)."""
+    if not _FILE_SECONDS:
+        return
+    total = sum(_FILE_SECONDS.values())
+    terminalreporter.write_sep("=", f"slowest files ({total:.0f} s in all)")
+    for f, sec in sorted(_FILE_SECONDS.items(), key=lambda kv: -kv[1])[:15]:
+        terminalreporter.write_line(f"{sec:8.1f} s {100 * sec / total:5.1f} %  {f}")
+
+
 def pg_admin_connect():
     """A psycopg connection to the PostgreSQL server (pytest.fail if unreachable:
     it is part of this machine and of CI, never skipped silently)."""
