@@ -9,7 +9,8 @@
 # process, the collection order kept: tests/conftest.py puts the longest files
 # first). Default 0, one process: on 2 cores 3 processes took longer (19 min
 # against ~13 for the SQLite pass: each process starts its own servers and
-# workers, and the tests are CPU-bound).
+# workers, and the tests are CPU-bound). CALSVC_TEST_BACKENDS_AT_ONCE=1 runs the
+# SQLite and PostgreSQL passes side by side.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh --test
@@ -37,6 +38,18 @@ rc=0
 case "$db" in
   sqlite|postgresql) exec .venv/bin/pytest --db="$db" "${par[@]}" "${args[@]}" ;;
   both)
+    if [[ ${CALSVC_TEST_BACKENDS_AT_ONCE:-0} == 1 ]]; then
+      # the two passes side by side (the PostgreSQL pass's output is printed after the SQLite pass's)
+      pg_log=$(mktemp /tmp/calsvc-pg-pass.XXXXXX)
+      pg_tmp=$(mktemp -d /tmp/calsvc-pg-pass-tmp.XXXXXX)  # its own pytest temp root
+      .venv/bin/pytest --db=postgresql --basetemp="$pg_tmp/t" "${par[@]}" "${args[@]}" > "$pg_log" 2>&1 &
+      pg_pid=$!
+      .venv/bin/pytest --db=sqlite "${par[@]}" "${args[@]}" || rc=$?
+      pg_rc=0; wait "$pg_pid" || pg_rc=$?
+      echo "==================== the PostgreSQL pass (run alongside) ===================="
+      cat "$pg_log"; rm -rf "$pg_log" "$pg_tmp"
+      exit $((rc ? rc : pg_rc))
+    fi
     .venv/bin/pytest --db=sqlite "${par[@]}" "${args[@]}" || rc=$?
     .venv/bin/pytest --db=postgresql "${par[@]}" "${args[@]}" || rc=$((rc ? rc : $?))
     exit $rc ;;

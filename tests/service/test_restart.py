@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from store.db import connect_data_dir
-from tests.service.conftest import image_files, left_images, start_server, stop_server, submit, wait_done
+from tests.service.conftest import image_files, start_server, stop_server, submit, wait_done
 
 
 @pytest.mark.slow
@@ -17,15 +17,19 @@ def test_sigterm_then_restart_finishes_job(tmp_path: Path, datasets: Path) -> No
     srv = start_server(data, workers=1)
     try:
         with srv.client() as c:
-            jid = submit(c, image_files(left_images(datasets, 10))).json()["id"]
+            # 1280x960 wide-angle views: 640x480 ones are detected in ~0.1 s with detector v4, and the job
+            # could end before the SIGTERM lands
+            wide = sorted((datasets / "udacity_gopro_wide_8x6").glob("GOPR*.jpg"))[:24]
+            jid = submit(c, image_files(wide), {"board": "chessboard:8x6:0.025", "subset": {"method": "none"}}
+                         ).json()["id"]
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline:
-                p = c.get(f"/api/v1/calibrations/{jid}").json()["progress"]
-                if p["stage"] == "detect" and (p["done"] or 0) >= 1:
+                j = c.get(f"/api/v1/calibrations/{jid}").json()
+                if j["status"] == "running":  # the job runs ~5 s (24 views: detection, then an OPENCV8 solve)
                     break
                 time.sleep(0.05)
             else:
-                raise AssertionError("job never reached detection")
+                raise AssertionError("the job never started")
     finally:
         t0 = time.monotonic()
         assert stop_server(srv) == 0

@@ -67,7 +67,8 @@ def _holder_pid(data_dir: Path, jid: str) -> int | None:
 
 def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
-    jid = _make_job(data, datasets, 8)
+    # 1280x960 images: 8 of the 640x480 ones were detected within one poll with detector v4 (seen on CI)
+    jid = _make_job(data, datasets, 12, slow=True)
     procs = [_worker(data, tmp_path / f"w{i}.log") for i in range(2)]
     try:
         victim = wait_until(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
