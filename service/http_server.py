@@ -1,5 +1,6 @@
 """The uvicorn server `calsvc serve` runs (docs/hardening.md, "Connections
-and shutdown"): uvicorn's httptools protocol with a header-read timeout, and
+and shutdown"): uvicorn's httptools protocol with a header-read timeout
+(handing body chunks to the app without uvicorn's two copies of them), and
 a server that tells in-flight uploads it is shutting down before its
 graceful-shutdown wait (so they answer 503 instead of being cancelled into a
 500)."""
@@ -31,6 +32,31 @@ def _timeout_answer() -> bytes:
                                  "time; the connection is closed", "detail": None}}).encode()
     return (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
             b"content-length: " + str(len(body)).encode() + b"\r\n\r\n" + body)
+
+
+class _BodyChunks:
+    """Stands in for uvicorn's per-request body buffer (a bytearray it
+    extends with every chunk httptools hands over, then copies into bytes
+    for each ``http.request`` message: two copies of every body byte). It
+    keeps the chunks as they are and joins them only when more than one
+    arrived before the app asked: usually one, handed on without a copy."""
+
+    __slots__ = ("n", "parts")
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+        self.n = 0
+
+    def __iadd__(self, chunk: bytes) -> _BodyChunks:
+        self.parts.append(chunk)
+        self.n += len(chunk)
+        return self
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __bytes__(self) -> bytes:
+        return self.parts[0] if len(self.parts) == 1 else b"".join(self.parts)
 
 
 def header_timeout_protocol(seconds: float) -> type[HttpToolsProtocol]:
@@ -69,6 +95,14 @@ def header_timeout_protocol(seconds: float) -> type[HttpToolsProtocol]:
         def on_headers_complete(self) -> None:
             self._disarm()
             super().on_headers_complete()
+
+        def on_body(self, body: bytes) -> None:
+            cycle = self.cycle
+            # uvicorn's own buffer (a fresh empty bytearray after every message) is swapped for one that
+            # does not copy; another uvicorn's (bytes in older versions) is left as it is
+            if cycle is not None and type(cycle.body) is bytearray and not cycle.body:
+                cycle.body = _BodyChunks()  # type: ignore[assignment]
+            super().on_body(body)
 
         def connection_lost(self, exc: Exception | None) -> None:
             self._disarm()
