@@ -113,9 +113,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda signum, frame: None)
     sup.start()
     try:
-        # httptools: uvicorn's h11 parser caps uploads near 200 MB/s on loopback (docs/hardening.md)
+        # httptools: uvicorn's h11 parser caps uploads near 200 MB/s on loopback (docs/hardening.md).
+        # asyncio's loop, not uvloop even when installed: the protocol's 1 MiB reads are asyncio's
+        # (service/http_server.py), and uvloop measured no faster here (bench_upload A/B, README).
         config = uvicorn.Config(app, host=s.host, port=s.port, log_level="info", timeout_graceful_shutdown=5,
-                                http=header_timeout_protocol(s.header_timeout_seconds),
+                                http=header_timeout_protocol(s.header_timeout_seconds), loop="asyncio",
                                 timeout_keep_alive=s.keep_alive_seconds)
         server = DrainingServer(config, app.state.draining)
         server.run()

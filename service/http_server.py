@@ -1,6 +1,7 @@
 """The uvicorn server `calsvc serve` runs (docs/hardening.md, "Connections
 and shutdown"): uvicorn's httptools protocol with a header-read timeout
-(handing body chunks to the app without uvicorn's two copies of them), and
+(reading 1 MiB at a time and handing body chunks to the app without
+uvicorn's two copies of them), and
 a server that tells in-flight uploads it is shutting down before its
 graceful-shutdown wait (so they answer 503 instead of being cancelled into a
 500)."""
@@ -15,6 +16,14 @@ import uvicorn
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 log = logging.getLogger("calsvc.http")
+
+# Bytes asked of the socket per read: asyncio's selector transport asks 256
+# KiB; an upload's body then reaches the app in a quarter of the chunks (each
+# costs Python work: the event loop, the protocol, the multipart parser, the
+# file write). bench_upload, interleaved A/B at load 4-6: server CPU 0.21-0.23
+# vs 0.25-0.26 s per 99 MB upload (512 KiB and 2-4 MiB did no better). The
+# buffer only exists while a read is answered: idle connections cost nothing.
+READ_BYTES = 1 << 20
 
 
 class Draining:
@@ -86,6 +95,8 @@ def header_timeout_protocol(seconds: float) -> type[HttpToolsProtocol]:
 
         def connection_made(self, transport: Any) -> None:  # type: ignore[override]
             super().connection_made(transport)
+            if isinstance(getattr(transport, "max_size", None), int):  # asyncio's selector transport
+                transport.max_size = READ_BYTES
             self._arm()
 
         def on_message_begin(self) -> None:

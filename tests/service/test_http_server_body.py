@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 import uvicorn
 
-from service.http_server import _BodyChunks, header_timeout_protocol
+from service.http_server import READ_BYTES, _BodyChunks, header_timeout_protocol
 
 
 def test_body_chunks_hand_on_one_chunk_without_a_copy() -> None:
@@ -33,7 +33,7 @@ def test_body_chunks_hand_on_one_chunk_without_a_copy() -> None:
 async def _app(scope: dict, receive: Any, send: Any) -> None:
     if scope["type"] != "http":
         return
-    h, n, messages = hashlib.sha256(), 0, 0
+    h, n, messages, largest = hashlib.sha256(), 0, 0, 0
     while True:
         m = await receive()
         assert m["type"] == "http.request"
@@ -41,11 +41,12 @@ async def _app(scope: dict, receive: Any, send: Any) -> None:
         h.update(m["body"])
         n += len(m["body"])
         messages += 1
+        largest = max(largest, len(m["body"]))
         if scope["path"] == "/slow":
             await asyncio.sleep(0.03)  # chunks pile up meanwhile: several are joined
         if not m.get("more_body", False):
             break
-    body = f"{n} {h.hexdigest()} {messages}".encode()
+    body = f"{n} {h.hexdigest()} {messages} {largest}".encode()
     await send({"type": "http.response.start", "status": 200,
                 "headers": [(b"content-length", str(len(body)).encode())]})
     await send({"type": "http.response.body", "body": body})
@@ -92,7 +93,7 @@ def test_every_body_byte_reaches_the_app_in_order(server: int, path: str, piece:
     with socket.create_connection(("127.0.0.1", server), timeout=30) as s:
         for size in (0, 1, 3_000_001, 65_537):  # keep-alive: one request after the other
             body = os.urandom(size)
-            n, digest, _ = _post(s, path, body, piece).decode().split()
+            n, digest, _, _ = _post(s, path, body, piece).decode().split()
             assert (int(n), digest) == (size, hashlib.sha256(body).hexdigest())
 
 
@@ -101,6 +102,18 @@ def test_pieces_that_pile_up_are_joined_in_order(server: int) -> None:
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         body = os.urandom(40 * 100)
         # 100-byte pieces 2 ms apart while the app sleeps 30 ms per message: each message joins several
-        n, digest, messages = _post(s, "/slow", body, 100, gap_s=0.002).decode().split()
+        n, digest, messages, _ = _post(s, "/slow", body, 100, gap_s=0.002).decode().split()
         assert (int(n), digest) == (len(body), hashlib.sha256(body).hexdigest())
         assert int(messages) < 40
+
+
+def test_reads_are_larger_than_asyncio_s_256_kib(server: int) -> None:
+    # 1 MiB reads (READ_BYTES): a large body arrives in fewer, larger chunks
+    largest = []
+    with socket.create_connection(("127.0.0.1", server), timeout=30) as s:
+        for _ in range(3):
+            body = os.urandom(16 << 20)
+            n, digest, _, big = _post(s, "/fast", body, 1 << 20).decode().split()
+            assert (int(n), digest) == (len(body), hashlib.sha256(body).hexdigest())
+            largest.append(int(big))
+    assert max(largest) > 256 * 1024 and max(largest) <= READ_BYTES
