@@ -28,7 +28,11 @@ PY=$(find_python) || { echo "bootstrap: need CPython 3.12 or 3.13 (mrcal ships w
 export UV_PYTHON_DOWNLOADS=never
 extras=()
 [[ $want_test == 1 ]] && extras=(--extra test)
-"$PY" -m uv sync --quiet --python "$PY" "${extras[@]}"
+# Bytecode compiled once here: this machine kind sets PYTHONDONTWRITEBYTECODE=1, so without it every
+# Python process (each server, worker, CLI call of the suite) compiled ~500 modules from source again:
+# `calsvc keys create` took 2.4-3.0 s, 0.6 s compiled (load ~7). uv skips what is compiled already.
+"$PY" -m uv sync --quiet --python "$PY" --compile-bytecode "${extras[@]}"
+.venv/bin/python -m compileall -q -j 0 calib service worker store report
 
 if [[ $want_test == 1 ]] && ! { command -v chromium && command -v chromedriver; } >/dev/null 2>&1; then
   # Browser tests open the HTML report in Debian's headless Chromium and
