@@ -6,9 +6,10 @@ same images, in the same run:
 
 - ours: calib.detect.find_chessboard (at native resolution: classic locate,
   point-symmetry refinement, SB when the classic detector misses);
-- ours before (detector v3): SB + ACCURACY, then classic + cornerSubPix,
-  then SB EXHAUSTIVE | ACCURACY (the native path until detector v4; large
-  images as ours), reported but not one of the baselines;
+- ours before (detector v4): at native resolution classic + point-symmetry
+  refinement, then SB ACCURACY, then SB EXHAUSTIVE | ACCURACY at native
+  resolution; large images as ours but with a cornerSubPix half-window from
+  8 px (11 since v5); reported but not one of the baselines;
 - classic + cornerSubPix: findChessboardCorners (ADAPTIVE_THRESH |
   NORMALIZE_IMAGE) + cornerSubPix 11x11 half-window (OpenCV's tutorial);
 - SB: findChessboardCornersSB, no flags;
@@ -32,14 +33,19 @@ import numpy as np
 
 from calib.boards import BoardSpec, parse_board
 from calib.detect import (
+    _REDUCED_SB_FLAGS,
     _SB_LAST_RESORT_FLAGS,
     _SUBPIX_CRITERIA,
     NATIVE_MAX_SIDE_PX,
+    RETRY_SIDES_PX,
+    SEARCH_MAX_SIDE_PX,
+    _find_reduced,
     _min_corner_spacing,
     canonical_order,
     find_chessboard,
     find_classic,
     find_sb,
+    refine_symmetric,
 )
 from calib.types import ViewObservation
 
@@ -78,7 +84,7 @@ _EXT = {".jpg", ".jpeg", ".png", ".bmp"}
 _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _CRIT = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 EXPERIMENTAL = "classic+measured (experimental)"
-BEFORE = "ours before (v3)"
+BEFORE = "ours before (v4)"
 # variants that are not OpenCV baselines
 NOT_BASELINES = ("ours", BEFORE, EXPERIMENTAL)
 
@@ -208,11 +214,24 @@ def chessboard_variants(board: BoardSpec) -> dict[str, Detector]:
         return run
 
     def before(g: np.ndarray) -> np.ndarray | None:
+        # detector v4: SB at native resolution when the classic detector
+        # misses; large images refined with a half-window from 8 px
         if max(g.shape) > NATIVE_MAX_SIDE_PX:
-            return find_chessboard(g, board)[0]
-        for finder in (lambda: find_sb(g, board), lambda: find_classic(g, board),
-                       lambda: find_sb(g, board, _SB_LAST_RESORT_FLAGS)):
-            c = finder()
+            tried: set[int] = set()
+            for side in (SEARCH_MAX_SIDE_PX, *RETRY_SIDES_PX):
+                factor = round(max(g.shape) / side)
+                if factor < 2 or factor in tried:
+                    continue
+                tried.add(factor)
+                c = _find_reduced(g, board, factor, _REDUCED_SB_FLAGS, min_win=8)[0]
+                if c is not None:
+                    return c
+            return None
+        c = find_classic(g, board, refine=False)
+        if c is not None:
+            return canonical_order(refine_symmetric(g, c, board), board)
+        for flags in (cv2.CALIB_CB_ACCURACY, _SB_LAST_RESORT_FLAGS):
+            c = find_sb(g, board, flags)
             if c is not None:
                 return canonical_order(c, board)
         return None

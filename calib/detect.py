@@ -3,14 +3,16 @@
 Chessboards at native resolution: the classic ``findChessboardCorners``
 locates the board, each corner is then moved to the centre of the image's
 local point symmetry (:func:`refine_symmetric`); boards the classic detector
-misses go to ``findChessboardCornersSB`` (ACCURACY, then EXHAUSTIVE |
+misses go to ``findChessboardCornersSB``: on a copy reduced to ~640 px
+(no flags, then EXHAUSTIVE; corners refined at full resolution) for images
+of 960 px and more, else at native resolution (ACCURACY, then EXHAUSTIVE |
 ACCURACY). On every real chessboard set this finds at least the views SB +
 ACCURACY first did (SB misses boards on some sets, e.g. photonvision_gloworm:
 SB with EXHAUSTIVE|ACCURACY 5/25, with ACCURACY 15/25, classic 25/25) with a
 lower calibration RMS on all but one (udacity, +0.4 %), at ~1.1-1.5x the
 classic detector's cost instead of 5-65x (docs/detection.md). Large images (longer side > 1600 px) are
 searched on a reduced copy and the corners refined at full resolution with
-``cornerSubPix`` (SB with ACCURACY costs ~12 s per 4000x3000 image; this
+``cornerSubPix`` (half-window >= 11 px; SB with ACCURACY costs ~12 s per 4000x3000 image; this
 path ~30 ms with a smaller corner error, bench/bench_detect.py). The copy is
 ~640 px first (then ~1000, then ~2000 px; integer reduction factors), and
 the full-resolution window is sized from the image's size alone, so the
@@ -56,11 +58,18 @@ RETRY_SIDES_PX = (1000, 2000)
 # the full-resolution cornerSubPix window is sized for a copy of this side,
 # whichever copy found the board
 REFINE_REF_SIDE_PX = 1000
+# ... and at least this half-window: OpenCV's tutorial 11 px at full
+# resolution, which the reduced-copy corners then converge to (picam
+# 1920x1080: 8-9 px gave 1.021x its calibration RMS; docs/detection.md)
+LARGE_MIN_WIN_PX = 11
 # SB's EXHAUSTIVE search costs ~1.5x and, on some real sets (gloworm), finds
 # fewer boards than without it: it is the last resort, after the classic one.
 _SB_FLAGS = cv2.CALIB_CB_ACCURACY
 _SB_LAST_RESORT_FLAGS = cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
 _REDUCED_SB_FLAGS = cv2.CALIB_CB_EXHAUSTIVE
+# native-resolution images the classic detector misses, longer side >= ~1.5x
+# SEARCH_MAX_SIDE_PX: SB on a reduced copy, these flags in turn
+_REDUCED_FALLBACK_SB_FLAGS = (0, cv2.CALIB_CB_EXHAUSTIVE)
 _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
 # findChessboardCornersSB draws from OpenCV's (per-thread) global RNG, so
@@ -72,7 +81,7 @@ NOT_DETECTED = "board not detected"
 
 # Bump when the corners returned for the same image change: corner caches
 # (calib.testing.datasets) fold it into their keys.
-DETECTOR_VERSION = "4"
+DETECTOR_VERSION = "5"
 
 
 # ---------------------------------------------------------------- ordering
@@ -158,6 +167,7 @@ SYM_SAMPLES = 15
 SYM_CURV_REF = 0.1
 SYM_CURV_MIN_FACTOR = 0.5
 SYM_ITERS = 4
+SYM_FALLBACK_ITERS = 6  # from SB's corners on a reduced copy (further off)
 SYM_TOL_PX = 0.01
 
 
@@ -172,7 +182,21 @@ def _sym_offsets(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return x[keep].astype(np.float32), y[keep].astype(np.float32), w[keep].astype(np.float32)
 
 
-_SYM_OFFSETS = {SYM_SAMPLES: _sym_offsets(SYM_SAMPLES)}
+def _sym_layout(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sample layout of one corner, (1, 10K) float32 each: normalised
+    offsets (x, y) and fixed shifts (x, y, px) of 5 sample sets (at the
+    offsets, then +-0.5 px in x, then in y: central differences), each set
+    the K offsets u then the K offsets -u; and the cone weights (K,)."""
+    ux, uy, wt = _sym_offsets(m)
+    k = ux.size
+    sign = np.concatenate([ux, -ux]), np.concatenate([uy, -uy])
+    nx = np.tile(sign[0], 5)[None, :]
+    ny = np.tile(sign[1], 5)[None, :]
+    shift = np.repeat(np.array([(0, 0), (0.5, 0), (-0.5, 0), (0, 0.5), (0, -0.5)], np.float32), 2 * k, axis=0)
+    return nx, ny, shift[None, :, 0].copy(), shift[None, :, 1].copy(), wt
+
+
+_SYM_LAYOUTS = {SYM_SAMPLES: _sym_layout(SYM_SAMPLES)}
 
 
 def _local_spacing(corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
@@ -181,17 +205,17 @@ def _local_spacing(corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
     not seen, ChArUco)."""
     g = corners.reshape(rows, cols, 2)
     d = np.full((rows, cols), np.inf)
-    with np.errstate(invalid="ignore"):
-        if cols > 1:
-            dx = np.linalg.norm(np.diff(g, axis=1), axis=-1)
-            dx[np.isnan(dx)] = np.inf
-            d[:, 1:] = np.minimum(d[:, 1:], dx)
-            d[:, :-1] = np.minimum(d[:, :-1], dx)
-        if rows > 1:
-            dy = np.linalg.norm(np.diff(g, axis=0), axis=-1)
-            dy[np.isnan(dy)] = np.inf
-            d[1:, :] = np.minimum(d[1:, :], dy)
-            d[:-1, :] = np.minimum(d[:-1, :], dy)
+    # fmin ignores the NaN distances of corners not seen
+    if cols > 1:
+        e = g[:, 1:] - g[:, :-1]
+        dx = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2)
+        np.fmin(d[:, 1:], dx, out=d[:, 1:])
+        np.fmin(d[:, :-1], dx, out=d[:, :-1])
+    if rows > 1:
+        e = g[1:] - g[:-1]
+        dy = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2)
+        np.fmin(d[1:], dy, out=d[1:])
+        np.fmin(d[:-1], dy, out=d[:-1])
     return d.reshape(-1)
 
 
@@ -203,9 +227,11 @@ def _local_curvature(corners: np.ndarray, rows: int, cols: int) -> np.ndarray:
     g = corners.reshape(rows, cols, 2)
     k = np.zeros((rows, cols))
     if cols > 2:
-        k[:, 1:-1] = np.linalg.norm(g[:, :-2] - 2 * g[:, 1:-1] + g[:, 2:], axis=-1)
+        e = g[:, :-2] - 2 * g[:, 1:-1] + g[:, 2:]
+        k[:, 1:-1] = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2)
     if rows > 2:
-        k[1:-1] = np.fmax(k[1:-1], np.linalg.norm(g[:-2] - 2 * g[1:-1] + g[2:], axis=-1))
+        e = g[:-2] - 2 * g[1:-1] + g[2:]
+        np.fmax(k[1:-1], np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2), out=k[1:-1])
     k[np.isnan(k)] = 0.0
     return k.reshape(-1)
 
@@ -231,22 +257,28 @@ def refine_symmetric(
     step is limited to half its window per iteration; corners whose system
     is singular stay put. Returns (N, 2) float64.
     """
-    c = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
-    out = c.copy()
+    c = np.array(corners, dtype=np.float64).reshape(-1, 2)
     spacing = _local_spacing(c, board.rows, board.cols)
-    use = np.isfinite(c).all(axis=1) & np.isfinite(spacing)
-    if not use.any():
-        return out
-    spacing = spacing[use]
+    use = np.isfinite(spacing) & np.isfinite(c[:, 0]) & np.isfinite(c[:, 1])
+    n = int(np.count_nonzero(use))
+    if n == 0:
+        return c
+    every = n == use.size
+    if not every:
+        spacing = spacing[use]
     half = half_frac * spacing
     if curv_ref:
-        q = _local_curvature(c, board.rows, board.cols)[use] / spacing
+        q = _local_curvature(c, board.rows, board.cols)
+        q = (q if every else q[use]) / spacing
         with np.errstate(divide="ignore"):
             half *= np.clip(curv_ref / q, curv_min_factor, 1.0)
-    half = np.maximum(half, 2.0)
-    sigma = max(0.5, sigma_frac * float(np.median(spacing)))
-    out[use] = _refine_symmetric_windows(gray, c[use], half, sigma, iters, samples)
-    return out
+    np.maximum(half, 2.0, out=half)
+    s = np.sort(spacing)
+    sigma = max(0.5, sigma_frac * 0.5 * float(s[(n - 1) // 2] + s[n // 2]))  # the median
+    if every:
+        return _refine_symmetric_windows(gray, c, half, sigma, iters, samples)
+    c[use] = _refine_symmetric_windows(gray, c[use], half, sigma, iters, samples)
+    return c
 
 
 def _refine_symmetric_windows(
@@ -261,37 +293,37 @@ def _refine_symmetric_windows(
     x1 = min(int(np.ceil(c[:, 0].max())) + pad + 1, w)
     y1 = min(int(np.ceil(c[:, 1].max())) + pad + 1, h)
     ksize = 2 * int(np.ceil(3 * sigma)) + 1  # +-3 sigma (OpenCV's default for float images: +-4)
-    img = cv2.GaussianBlur(gray[y0:y1, x0:x1].astype(np.float32), (ksize, ksize), sigma)
-    if samples not in _SYM_OFFSETS:
-        _SYM_OFFSETS[samples] = _sym_offsets(samples)
-    ux, uy, wt = _SYM_OFFSETS[samples]
+    # GaussianBlur's kernel, filtering the uint8 pixels straight into float32
+    kernel = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
+    img = cv2.sepFilter2D(gray[y0:y1, x0:x1], cv2.CV_32F, kernel, kernel)
+    if samples not in _SYM_LAYOUTS:
+        _SYM_LAYOUTS[samples] = _sym_layout(samples)
+    nx, ny, sx, sy, wt = _SYM_LAYOUTS[samples]
+    k = wt.size
     hf = half.astype(np.float32)[:, None]
-    k = ux.size
-    # sample sets, each (N, 2K) (+u then -u): at the offsets, and +-0.5 px
-    # in x and in y of them (central differences: the Jacobian)
-    ox = np.concatenate([hf * ux, -hf * ux], axis=1)
-    oy = np.concatenate([hf * uy, -hf * uy], axis=1)
-    dx = np.concatenate([ox, ox + 0.5, ox - 0.5, ox, ox], axis=1)
-    dy = np.concatenate([oy, oy, oy, oy + 0.5, oy - 0.5], axis=1)
+    # sample positions relative to the corner, (N, 10K): 5 sets (at the
+    # offsets, +-0.5 px in x, +-0.5 px in y), each +u then -u
+    dx = hf * nx + sx
+    dy = hf * ny + sy
     loc = c - (x0, y0)
     limit = 0.5 * half[:, None]
+    f = np.empty((c.shape[0], 3, k))
     for _ in range(iters):
         lf = loc.astype(np.float32)
-        v = cv2.remap(img, lf[:, 0:1] + dx, lf[:, 1:2] + dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        # pair differences (I at +u minus I at -u) of the 5 sample sets: the
-        # residual, then d/dx and d/dy by central differences -> (N, 3, K)
+        v = cv2.remap(img, dx + lf[:, 0:1], dy + lf[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # pair differences (I at +u minus I at -u) of the 5 sample sets, then
+        # the Jacobian's rows d/dx, d/dy (central differences) and the residual
         v = v.reshape(-1, 5, 2, k)
         d = v[:, :, 0] - v[:, :, 1]  # (N, 5, K)
-        r = d[:, 0]
-        jac = np.stack([d[:, 1] - d[:, 2], d[:, 3] - d[:, 4]], axis=1)  # (N, 2, K)
-        wj = jac * wt
-        a = np.einsum("nik,njk->nij", wj, jac, dtype=np.float64)  # (N, 2, 2)
-        g = np.einsum("nik,nk->ni", wj, r, dtype=np.float64)  # (N, 2)
-        det = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] ** 2
-        ok = det > 1e-9 * (a[:, 0, 0] + a[:, 1, 1]) ** 2
+        np.subtract(d[:, 1::2], d[:, 2::2], out=f[:, :2])
+        f[:, 2] = d[:, 0]
+        m = np.matmul(f * wt, f.transpose(0, 2, 1))  # (N, 3, 3): J^T W J | J^T W r
+        a00, a01, a11 = m[:, 0, 0], m[:, 0, 1], m[:, 1, 1]
+        g0, g1 = m[:, 0, 2], m[:, 1, 2]
+        det = a00 * a11 - a01 * a01
+        ok = det > 1e-9 * (a00 + a11) ** 2
         det = np.where(ok, det, 1.0)
-        step = np.stack([a[:, 0, 1] * g[:, 1] - a[:, 1, 1] * g[:, 0],
-                         a[:, 0, 1] * g[:, 0] - a[:, 0, 0] * g[:, 1]], axis=1) / det[:, None]
+        step = np.stack([a01 * g1 - a11 * g0, a01 * g0 - a00 * g1], axis=1) / det[:, None]
         step = np.clip(step, -limit, limit) * ok[:, None]
         loc += step
         if float(np.abs(step).max(initial=0.0)) < SYM_TOL_PX:
@@ -335,8 +367,12 @@ def find_chessboard(
     reduced_sb_flags: findChessboardCornersSB flags on the reduced copy, where
         SB backs up the classic detector (ACCURACY is pointless there: the
         full-resolution refinement decides).
-    Native-resolution order: classic + :func:`refine_symmetric`, SB
-    (ACCURACY), SB (EXHAUSTIVE | ACCURACY). Reduced-copy order: classic, SB.
+    Native-resolution order: classic + :func:`refine_symmetric`; then, for
+    images whose longer side is >= 1.5x search_max_side, SB (no flags, then
+    EXHAUSTIVE) on a copy reduced by the integer factor nearest to it, its
+    corners refined by :func:`refine_symmetric` at full resolution; smaller
+    images SB (ACCURACY), SB (EXHAUSTIVE | ACCURACY) at native resolution.
+    Reduced-copy order (large images): classic, SB.
     Returns (corners (rows*cols, 2) float64 pixels in canonical order, detector
     name) or (None, None) when not found. Detector names: "sb", "classic",
     "sb-exhaustive" (native resolution) and "sb@1/S", "classic@1/S" (searched
@@ -347,6 +383,11 @@ def find_chessboard(
         c = find_classic(gray, board, refine=False)
         if c is not None:
             return canonical_order(refine_symmetric(gray, c, board), board), "classic"
+        factor = round(max(w, h) / search_max_side)
+        if factor >= 2:
+            # SB at native resolution costs ~0.5-2.5 s per image this size
+            # without a board; on the reduced copy ~25-50 ms
+            return _find_sb_reduced(gray, board, factor)
         c = find_sb(gray, board)
         if c is not None:
             return canonical_order(c, board), "sb"
@@ -369,16 +410,41 @@ def find_chessboard(
     return None, None
 
 
-def _find_reduced(
-    gray: np.ndarray, board: BoardSpec, factor: int, sb_flags: int
-) -> tuple[np.ndarray | None, str | None]:
-    """Search a copy reduced by the integer ``factor`` (the image cropped to
-    a multiple of it, so each copy pixel is the mean of factor x factor
-    pixels); refine at full resolution."""
+def _reduced(gray: np.ndarray, factor: int) -> np.ndarray:
+    """A copy reduced by the integer ``factor`` (the image cropped to a
+    multiple of it, so each copy pixel is the mean of factor x factor pixels)."""
     h, w = gray.shape
     hc, wc = h // factor * factor, w // factor * factor
-    small = cv2.resize(gray[:hc, :wc], (wc // factor, hc // factor), interpolation=cv2.INTER_AREA)
-    sx = sy = float(factor)
+    return cv2.resize(gray[:hc, :wc], (wc // factor, hc // factor), interpolation=cv2.INTER_AREA)
+
+
+def _upscaled(c: np.ndarray, factor: int) -> np.ndarray:
+    """Corners found on a copy reduced by ``factor``, in full-resolution
+    pixels (pixel centres: full = (small + 0.5) * factor - 0.5)."""
+    return (c + 0.5) * float(factor) - 0.5
+
+
+def _find_sb_reduced(gray: np.ndarray, board: BoardSpec, factor: int) -> tuple[np.ndarray | None, str | None]:
+    """The SB fallback of a native-resolution image the classic detector
+    missed: SB (no flags, then EXHAUSTIVE) on a copy reduced by ``factor``,
+    the corners then refined at full resolution by :func:`refine_symmetric`
+    (they start within ~3 px: its steps reach a quarter of the spacing)."""
+    small = _reduced(gray, factor)
+    for flags in _REDUCED_FALLBACK_SB_FLAGS:
+        c = find_sb(small, board, flags)
+        if c is not None:
+            c = refine_symmetric(gray, _upscaled(c, factor), board, iters=SYM_FALLBACK_ITERS)
+            return canonical_order(c, board), f"sb@1/{factor}"
+    return None, None
+
+
+def _find_reduced(
+    gray: np.ndarray, board: BoardSpec, factor: int, sb_flags: int, min_win: int = LARGE_MIN_WIN_PX
+) -> tuple[np.ndarray | None, str | None]:
+    """Search a copy reduced by the integer ``factor`` (:func:`_reduced`);
+    refine at full resolution (cornerSubPix, half-window min_win..24 px)."""
+    h, w = gray.shape
+    small = _reduced(gray, factor)
     tag = f"@1/{factor}"
     # On the reduced copy only the board's location matters (the corners are
     # refined at full resolution), so the cheap classic detector goes first
@@ -393,14 +459,13 @@ def _find_reduced(
         c = finder(small)
         if c is None:
             continue
-        # pixel centres: full = (small + 0.5) * s - 0.5
-        c_full = np.column_stack(((c[:, 0] + 0.5) * sx - 0.5, (c[:, 1] + 0.5) * sy - 0.5))
+        c_full = _upscaled(c, factor)
         # the window must cover the initial error (a fraction of a reduced
         # pixel); larger windows also average more edge pixels: on 4000x3000
         # renders a 20 px half-window gives 0.029 px RMS, 8 px 0.034 px. It
         # depends on the image's size only, not on the copy searched.
         ref_scale = max(w, h) / REFINE_REF_SIDE_PX
-        c_full = _subpix(gray, c_full, board, max_win=int(np.clip(5 * ref_scale, 8, 24)))
+        c_full = _subpix(gray, c_full, board, max_win=int(np.clip(5 * ref_scale, min_win, 24)))
         return canonical_order(c_full, board), name + tag
     return None, None
 

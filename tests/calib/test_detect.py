@@ -124,6 +124,32 @@ def test_sb_finds_what_classic_misses(datasets: Path) -> None:
     assert v.usable and v.detector == "sb"
 
 
+def test_reduced_sb_fallback_on_real_images(datasets: Path, monkeypatch) -> None:
+    """udacity_gopro_wide_8x6 (1280x960): the SB fallback of an image the
+    classic detector misses runs on the copy reduced to 640x480 only (SB at
+    native resolution costs ~0.5-2.5 s per image without a board). It finds
+    the board of GOPR0032.jpg at the corners the classic path gives (refined
+    at full resolution), and rejects GOPR0055.jpg, which holds none."""
+    import calib.detect as det
+
+    board = parse_board("chessboard:8x6:0.025")
+    folder = datasets / "udacity_gopro_wide_8x6"
+    gray = decode_gray((folder / "GOPR0032.jpg").read_bytes(), "GOPR0032.jpg")
+    expected, name = find_chessboard(gray, board)
+    assert name == "classic"
+    got, name = det._find_sb_reduced(gray, board, 2)
+    assert name == "sb@1/2" and got is not None
+    d = np.linalg.norm(got - expected, axis=1)
+    assert np.median(d) < 0.01 and d.max() < 0.2  # SB's copy corners start up to ~2 px off
+
+    sizes: list[tuple[int, int]] = []
+    real_find_sb = det.find_sb
+    monkeypatch.setattr(det, "find_sb", lambda g, b, flags=det._SB_FLAGS: sizes.append(g.shape) or real_find_sb(g, b, flags))
+    empty = decode_gray((folder / "GOPR0055.jpg").read_bytes(), "GOPR0055.jpg")
+    assert find_chessboard(empty, board) == (None, None)
+    assert sizes and all(s == (480, 640) for s in sizes)
+
+
 def test_refine_symmetric_recovers_perturbed_corners(rendered) -> None:
     """Started up to 1.5 px off, the point-symmetry refinement returns to
     the true corners (0.010-0.018 px RMS on these renders)."""
