@@ -8,8 +8,7 @@ same images, in the same run:
   point-symmetry refinement, SB when the classic detector misses);
 - ours before (detector v4): at native resolution classic + point-symmetry
   refinement, then SB ACCURACY, then SB EXHAUSTIVE | ACCURACY at native
-  resolution; large images as ours but with a cornerSubPix half-window from
-  8 px (11 since v5); reported but not one of the baselines;
+  resolution; large images as ours; reported but not one of the baselines;
 - classic + cornerSubPix: findChessboardCorners (ADAPTIVE_THRESH |
   NORMALIZE_IMAGE) + cornerSubPix 11x11 half-window (OpenCV's tutorial);
 - SB: findChessboardCornersSB, no flags;
@@ -215,7 +214,7 @@ def chessboard_variants(board: BoardSpec) -> dict[str, Detector]:
 
     def before(g: np.ndarray) -> np.ndarray | None:
         # detector v4: SB at native resolution when the classic detector
-        # misses; large images refined with a half-window from 8 px
+        # misses (large images: as ours)
         if max(g.shape) > NATIVE_MAX_SIDE_PX:
             tried: set[int] = set()
             for side in (SEARCH_MAX_SIDE_PX, *RETRY_SIDES_PX):
@@ -223,7 +222,7 @@ def chessboard_variants(board: BoardSpec) -> dict[str, Detector]:
                 if factor < 2 or factor in tried:
                     continue
                 tried.add(factor)
-                c = _find_reduced(g, board, factor, _REDUCED_SB_FLAGS, min_win=8)[0]
+                c = _find_reduced(g, board, factor, _REDUCED_SB_FLAGS)[0]
                 if c is not None:
                     return c
             return None

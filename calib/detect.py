@@ -12,7 +12,7 @@ SB with EXHAUSTIVE|ACCURACY 5/25, with ACCURACY 15/25, classic 25/25) with a
 lower calibration RMS on all but one (udacity, +0.4 %), at ~1.1-1.5x the
 classic detector's cost instead of 5-65x (docs/detection.md). Large images (longer side > 1600 px) are
 searched on a reduced copy and the corners refined at full resolution with
-``cornerSubPix`` (half-window >= 11 px; SB with ACCURACY costs ~12 s per 4000x3000 image; this
+``cornerSubPix`` (SB with ACCURACY costs ~12 s per 4000x3000 image; this
 path ~30 ms with a smaller corner error, bench/bench_detect.py). The copy is
 ~640 px first (then ~1000, then ~2000 px; integer reduction factors), and
 the full-resolution window is sized from the image's size alone, so the
@@ -58,10 +58,12 @@ RETRY_SIDES_PX = (1000, 2000)
 # the full-resolution cornerSubPix window is sized for a copy of this side,
 # whichever copy found the board
 REFINE_REF_SIDE_PX = 1000
-# ... and at least this half-window: OpenCV's tutorial 11 px at full
-# resolution, which the reduced-copy corners then converge to (picam
-# 1920x1080: 8-9 px gave 1.021x its calibration RMS; docs/detection.md)
-LARGE_MIN_WIN_PX = 11
+# ... and at least this half-window. 10-15 px (OpenCV's tutorial 11 px: the
+# corners of classic + cornerSubPix 11 at full resolution) lower the picam
+# 1920x1080 set's calibration RMS from 1.021x to 1.000-1.005x that variant's,
+# but move bench_job's default 20-image job's cy by 0.25-0.52 % (fx up to
+# 0.55 %): not changed (docs/detection.md)
+LARGE_MIN_WIN_PX = 8
 # SB's EXHAUSTIVE search costs ~1.5x and, on some real sets (gloworm), finds
 # fewer boards than without it: it is the last resort, after the classic one.
 _SB_FLAGS = cv2.CALIB_CB_ACCURACY
