@@ -25,6 +25,10 @@ the mrcal LENSMODEL_OPENCV8 calibration RMS from those corners, with ours
 against the best OpenCV variant (bench/bench_detect_real.py).
 
     .venv/bin/python bench/bench_detect.py --real-only [--sets picam320,sony]
+
+With --real-only --interleaved R: the time of ours against classic +
+cornerSubPix per chessboard set, per image the min of R runs with the two
+interleaved (the less noisy timing on a shared machine).
 """
 from __future__ import annotations
 
@@ -108,11 +112,37 @@ def main() -> None:
     ap.add_argument("--real", action="store_true", help="also every real set and the degraded renders")
     ap.add_argument("--real-only", action="store_true", help="only the real sets and the degraded renders")
     ap.add_argument("--sets", default="", help="comma-separated real set names (default: all)")
+    ap.add_argument("--interleaved", type=int, default=0, metavar="R",
+                    help="with --real-only: instead of the tables, time ours against classic + cornerSubPix "
+                         "per chessboard set (per image the min of R runs, the two interleaved; one thread)")
     args = ap.parse_args()
+    if args.interleaved and args.real_only:
+        interleaved_main(args.sets, args.interleaved)
+        return
     if not args.real_only:
         rendered_main(args)
     if args.real or args.real_only:
         real_main(args.sets)
+
+
+def interleaved_main(sets: str, repeats: int) -> None:
+    """Print ours / classic + cornerSubPix per chessboard set (min of repeats, interleaved)."""
+    import os
+
+    from bench.bench_detect_real import REAL_SETS, interleaved_times
+    from bench.common import datasets_root
+
+    cv2.setNumThreads(1)
+    root = datasets_root()
+    wanted = {s for s in sets.split(",") if s}
+    print(f"\none thread, cv2 {cv2.__version__}; per image the min of {repeats} runs, ours and classic + "
+          "cornerSubPix 11 interleaved")
+    print("| set | ours ms/img | classic + cornerSubPix ms/img | ours / classic | load |\n|---|---|---|---|---|")
+    for name, folder, pattern, board in REAL_SETS:
+        if (wanted and name not in wanted) or not board.startswith("chessboard"):
+            continue
+        ours, classic = interleaved_times(root, folder, pattern, board, repeats)
+        print(f"| {name} | {ours:.2f} | {classic:.2f} | {ours / classic:.2f}x | {os.getloadavg()[0]:.1f} |", flush=True)
 
 
 def real_main(sets: str) -> None:

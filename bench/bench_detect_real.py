@@ -296,6 +296,32 @@ def run_set(root: Path, name: str, folder: str, pattern: str, board_str: str) ->
     return rows
 
 
+def interleaved_times(root: Path, folder: str, pattern: str, board_str: str, repeats: int) -> tuple[float, float]:
+    """(ours, classic + cornerSubPix 11) ms/image on one set: per image the
+    minimum of ``repeats`` runs, the two detectors interleaved run by run (a
+    shared machine's load hits both alike)."""
+    board = parse_board(board_str)
+    files = sorted(p for p in (root / folder).glob(pattern) if p.suffix.lower() in _EXT)
+    grays = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
+    variants = chessboard_variants(board)
+    ours, classic = variants["ours"], variants["classic+cornerSubPix"]
+    ours(grays[0])
+    classic(grays[0])
+    t_ours = t_classic = 0.0
+    for g in grays:
+        a, b = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            ours(g)
+            t1 = time.perf_counter()
+            classic(g)
+            a.append(t1 - t0)
+            b.append(time.perf_counter() - t1)
+        t_ours += min(a)
+        t_classic += min(b)
+    return t_ours / len(grays) * 1000, t_classic / len(grays) * 1000
+
+
 def rendered_degraded(n: int = 12, seed: int = 7) -> tuple[list[np.ndarray], np.ndarray, BoardSpec]:
     """n 1280x960 renders of a 9x6 board through a distorting LENSMODEL_OPENCV8
     camera at strong tilt, blurred (sigma 1.3 px), noisy (5 grey levels),
