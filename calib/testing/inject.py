@@ -48,13 +48,19 @@ def blur_noise_sigma(blur_sigma_px: float) -> float:
 
 def blurred_view(obs: ViewObservation, gray: np.ndarray, board: BoardSpec, sigma_px: float,
                  rng: np.random.Generator) -> tuple[ViewObservation, str]:
-    """Blur the image and detect again; if the board is then not found, the
-    original corners plus noise of blur_noise_sigma(sigma_px). Returns the view
-    and what was done ("detected" or "noise")."""
+    """A view degraded by blur: the image blurred and detected again, kept if
+    its corners moved by at least half of blur_noise_sigma(sigma_px) RMS from
+    the original ones; otherwise (not found, or found as well as before: from
+    detector v5 on, a board blurred by sigma 8 px at 1280x960 is found on the
+    reduced copy and refined to within 0.2 px) the original corners plus
+    noise of blur_noise_sigma(sigma_px) stand in. Returns the view and what
+    was done ("detected" or "noise")."""
     from calib.detect import detect_view
 
     o = detect_view(obs.name, blurred(gray, sigma_px), board)
-    if o.usable:
-        o.detector = f"injected:blur{sigma_px:g}"
-        return o, "detected"
+    if o.usable and o.corners.shape == obs.corners.shape:
+        moved = float(np.sqrt(np.mean(np.sum((o.corners - obs.corners) ** 2, axis=1))))
+        if moved >= 0.5 * blur_noise_sigma(sigma_px):
+            o.detector = f"injected:blur{sigma_px:g}"
+            return o, "detected"
     return noisy(obs, blur_noise_sigma(sigma_px), rng), "noise"

@@ -5,7 +5,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tests.service.conftest import Server, assert_error_shape, image_files, left_images, submit
+from tests.service.conftest import Server, assert_error_shape, image_files, submit
+
+# 8 wide-angle 1280x960 views (a job of ~1 s here, several of the stream's 0.25 s polls): 5 of the 640x480
+# views made a job shorter than one poll with detector v4, and "running" was never seen
+N_WIDE = 8
+WIDE = {"board": "chessboard:8x6:0.025", "subset": {"method": "none"}}
+
+
+def _wide(datasets: Path) -> list:
+    return image_files(sorted((datasets / "udacity_gopro_wide_8x6").glob("GOPR*.jpg"))[:N_WIDE])
 
 
 def _parse_sse(lines) -> list[tuple[str, dict]]:
@@ -26,7 +35,7 @@ def _parse_sse(lines) -> list[tuple[str, dict]]:
 
 def test_events_stream_until_terminal(server: Server, datasets: Path) -> None:
     with server.client() as c:
-        jid = submit(c, image_files(left_images(datasets, 5))).json()["id"]
+        jid = submit(c, _wide(datasets), WIDE).json()["id"]
         with c.stream("GET", f"/api/v1/calibrations/{jid}/events", timeout=120) as r:
             assert r.status_code == 200 and r.headers["content-type"].startswith("text/event-stream")
             events = _parse_sse(r.iter_lines())
@@ -36,7 +45,7 @@ def test_events_stream_until_terminal(server: Server, datasets: Path) -> None:
     assert statuses[-1] == "succeeded" and "running" in statuses
     assert statuses == sorted(statuses, key=["queued", "running", "succeeded"].index)  # never goes back
     # progress is streamed as the stream's polls see it (a stage shorter than a
-    # poll, e.g. detecting 5 images, may be skipped): stages appear in pipeline
+    # poll, e.g. detecting 8 images, may be skipped): stages appear in pipeline
     # order, counts only grow within a stage, and totals are the job's
     progress = [d["progress"] for _, d in events if (d.get("progress") or {}).get("stage")]
     assert [k for k, _ in events].count("progress") >= 1 and progress
@@ -46,7 +55,7 @@ def test_events_stream_until_terminal(server: Server, datasets: Path) -> None:
     for stage in firsts:
         dones = [p["done"] for p in progress if p["stage"] == stage]
         assert dones == sorted(dones), (stage, dones)
-    assert all(p["total"] == 5 for p in progress if p["stage"] == "detect")
+    assert all(p["total"] == N_WIDE for p in progress if p["stage"] == "detect")
     assert progress[-1]["stage"] == "report" and progress[-1]["done"] == progress[-1]["total"] == 1
     final = events[-1][1]
     assert final["id"] == jid and final["status"] == "succeeded" and final["result"]["cameras"]
@@ -81,7 +90,7 @@ def test_events_resume_after_last_event_id(server: Server, datasets: Path) -> No
     gets only later events, and the ids of the job's final events are the
     same on every connection; past the end the answer is 204."""
     with server.client() as c:
-        jid = submit(c, image_files(left_images(datasets, 5))).json()["id"]
+        jid = submit(c, _wide(datasets), WIDE).json()["id"]
         url = f"/api/v1/calibrations/{jid}/events"
         with c.stream("GET", url, timeout=120) as r:  # a connection dropped after two events
             first = _events_with_ids(r.iter_lines(), stop_after=2)
