@@ -58,8 +58,9 @@ def blurred_view(obs: ViewObservation, gray: np.ndarray, board: BoardSpec, sigma
     from calib.detect import detect_view
 
     o = detect_view(obs.name, blurred(gray, sigma_px), board)
-    if o.usable and o.corners.shape == obs.corners.shape:
-        moved = float(np.sqrt(np.mean(np.sum((o.corners - obs.corners) ** 2, axis=1))))
+    if o.usable and o.corners is not None and obs.corners is not None and o.corners.shape == obs.corners.shape:
+        d = np.asarray(o.corners, np.float64) - np.asarray(obs.corners, np.float64)
+        moved = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
         if moved >= 0.5 * blur_noise_sigma(sigma_px):
             o.detector = f"injected:blur{sigma_px:g}"
             return o, "detected"
