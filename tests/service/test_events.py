@@ -7,9 +7,10 @@ from pathlib import Path
 
 from tests.service.conftest import Server, assert_error_shape, image_files, submit
 
-# 8 wide-angle 1280x960 views (a job of ~1 s here, several of the stream's 0.25 s polls): 5 of the 640x480
-# views made a job shorter than one poll with detector v4, and "running" was never seen
-N_WIDE = 8
+# 20 wide-angle 1280x960 views (a job of ~2 s, several of the stream's 0.25 s polls): 5 of the 640x480
+# views made a job shorter than one poll with detector v4 ("running" never seen), 8 of these one of
+# two polls with v5 (no progress event seen)
+N_WIDE = 20
 WIDE = {"board": "chessboard:8x6:0.025", "subset": {"method": "none"}}
 
 
@@ -45,7 +46,7 @@ def test_events_stream_until_terminal(server: Server, datasets: Path) -> None:
     assert statuses[-1] == "succeeded" and "running" in statuses
     assert statuses == sorted(statuses, key=["queued", "running", "succeeded"].index)  # never goes back
     # progress is streamed as the stream's polls see it (a stage shorter than a
-    # poll, e.g. detecting 8 images, may be skipped): stages appear in pipeline
+    # poll, e.g. detecting 20 images, may be skipped): stages appear in pipeline
     # order, counts only grow within a stage, and totals are the job's
     progress = [d["progress"] for _, d in events if (d.get("progress") or {}).get("stage")]
     assert [k for k, _ in events].count("progress") >= 1 and progress

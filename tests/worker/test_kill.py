@@ -58,17 +58,20 @@ def _job(data_dir: Path, jid: str):
 
 
 def _holder_pid(data_dir: Path, jid: str) -> int | None:
-    """pid of the worker currently running ``jid`` mid-detection."""
+    """pid of the worker currently running ``jid`` mid-detection (the progress
+    row of the detect stage written: its first write, or a later one; rows
+    are throttled to one per 0.5 s within a stage)."""
     job = _job(data_dir, jid)
-    if job.status == "running" and job.progress_stage == "detect" and (job.progress_done or 0) >= 1:
+    if job.status == "running" and job.progress_stage == "detect":
         return int(job.worker_id.split(":")[1])
     return None
 
 
 def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
-    # 1280x960 images: 8 of the 640x480 ones were detected within one poll with detector v4 (seen on CI)
-    jid = _make_job(data, datasets, 12, slow=True)
+    # 30 1280x960 images (detection >= 1 s on one thread): 8 of the 640x480 ones were detected within
+    # one poll with detector v4, 12 of these within the progress throttle with v5 (both seen on CI)
+    jid = _make_job(data, datasets, 30, slow=True)
     procs = [_worker(data, tmp_path / f"w{i}.log") for i in range(2)]
     try:
         victim = wait_until(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")

@@ -83,8 +83,9 @@ def test_worker_and_api_survive_a_database_outage(tmp_path: Path, datasets: Path
                                   stderr=subprocess.STDOUT, env=env, cwd=tmp_path)
     try:
         with httpx.Client(base_url=api.url, timeout=60, headers={"Authorization": f"Bearer {token}"}) as c:
-            # job A: 8 wide-angle 1280x960 views on one detection thread, running when the database goes
-            wide = sorted((datasets / "udacity_gopro_wide_8x6").glob("GOPR*.jpg"))[:8]
+            # job A: 30 wide-angle 1280x960 views on one detection thread (>= 1 s of detection with detector
+            # v5, then the solve), running when the database goes
+            wide = sorted((datasets / "udacity_gopro_wide_8x6").glob("GOPR*.jpg"))[:30]
             r = submit(c, image_files(wide), SLOW)
             assert r.status_code == 202, r.text
             a = r.json()["id"]
