@@ -1,16 +1,18 @@
 #!/usr/bin/env bash
 # Set up (if needed) and run the whole test suite on both store backends:
-# every test on SQLite, then the tests that talk to a database (marker db)
-# on PostgreSQL, in a database created for the run and dropped after it.
+# every test on SQLite and, side by side with it, the tests that talk to a
+# database (marker db) on PostgreSQL, in a database created for the run and
+# dropped after it (its output is printed after the SQLite pass's).
 #   scripts/test.sh [--db=both|sqlite|postgresql] [pytest args...]
 # PostgreSQL: CALSVC_TEST_PG (default postgresql://postgres@127.0.0.1:5432/postgres);
 # unreachable is a failure, never a skip.
 # CALSVC_TEST_PROCS=N runs each pass in N processes (pytest-xdist, a file per
 # process, the collection order kept: tests/conftest.py puts the longest files
-# first). Default 0, one process: on 2 cores 3 processes took longer (19 min
-# against ~13 for the SQLite pass: each process starts its own servers and
-# workers, and the tests are CPU-bound). CALSVC_TEST_BACKENDS_AT_ONCE=1 runs the
-# SQLite and PostgreSQL passes side by side.
+# first); default 2, 0 for one process. CALSVC_TEST_BACKENDS_AT_ONCE=0 runs
+# the two passes one after the other. Fresh clones, 2 cores (README): both
+# passes side by side in 2 processes each 7 min 10 s for .ci/run, side by
+# side in one process each 8 min 10 s, one after the other in one process
+# 12 min 13 s (the suite waits on processes as much as it computes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh --test
@@ -31,14 +33,14 @@ if [[ $db != sqlite ]]; then
   fi
   rm -f /tmp/calsvc-pg-check.$$
 fi
-procs="${CALSVC_TEST_PROCS:-0}"
+procs="${CALSVC_TEST_PROCS:-2}"
 par=()
 [[ $procs != 0 ]] && par=(-n "$procs" --dist loadfile --no-loadscope-reorder)
 rc=0
 case "$db" in
   sqlite|postgresql) exec .venv/bin/pytest --db="$db" "${par[@]}" "${args[@]}" ;;
   both)
-    if [[ ${CALSVC_TEST_BACKENDS_AT_ONCE:-0} == 1 ]]; then
+    if [[ ${CALSVC_TEST_BACKENDS_AT_ONCE:-1} == 1 ]]; then
       # the two passes side by side (the PostgreSQL pass's output is printed after the SQLite pass's)
       pg_log=$(mktemp /tmp/calsvc-pg-pass.XXXXXX)
       pg_tmp=$(mktemp -d /tmp/calsvc-pg-pass-tmp.XXXXXX)  # its own pytest temp root
