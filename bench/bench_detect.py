@@ -125,16 +125,21 @@ def main() -> None:
         real_main(args.sets)
 
 
+def _one_thread_sets(sets: str) -> tuple[Path, set[str]]:
+    """OpenCV on one thread; (datasets root, the set names asked for: empty = all)."""
+    from bench.common import datasets_root
+
+    cv2.setNumThreads(1)
+    return datasets_root(), {s for s in sets.split(",") if s}
+
+
 def interleaved_main(sets: str, repeats: int) -> None:
     """Print ours / classic + cornerSubPix per chessboard set (min of repeats, interleaved)."""
     import os
 
     from bench.bench_detect_real import REAL_SETS, interleaved_times
-    from bench.common import datasets_root
 
-    cv2.setNumThreads(1)
-    root = datasets_root()
-    wanted = {s for s in sets.split(",") if s}
+    root, wanted = _one_thread_sets(sets)
     print(f"\none thread, cv2 {cv2.__version__}; per image the min of {repeats} runs, ours and classic + "
           "cornerSubPix 11 interleaved")
     print("| set | ours ms/img | classic + cornerSubPix ms/img | ours / classic | load |\n|---|---|---|---|---|")
@@ -148,11 +153,8 @@ def interleaved_main(sets: str, repeats: int) -> None:
 def real_main(sets: str) -> None:
     """Print the real-set table and the degraded-render table (one thread)."""
     from bench.bench_detect_real import BEFORE, EXPERIMENTAL, NOT_BASELINES, REAL_SETS, run_rendered, run_set
-    from bench.common import datasets_root
 
-    cv2.setNumThreads(1)
-    root = datasets_root()
-    wanted = {s for s in sets.split(",") if s}
+    root, wanted = _one_thread_sets(sets)
     print(f"\nreal sets under {root}, one thread, cv2 {cv2.__version__}; RMS: mrcal LENSMODEL_OPENCV8 from each "
           "variant's corners; ratios: ours / best OpenCV variant (RMS), ours / classic+cornerSubPix (time)")
     print("| set | size | variant | ms/img | found | RMS px | RMS px, images all found |\n|---|---|---|---|---|---|---|")
