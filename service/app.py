@@ -35,6 +35,7 @@ from service.routes import (
 )
 from service.security_headers import SecurityHeaders
 from service.settings import Settings
+from service.worker_wakeup import WakeWorkersOnAccept
 from store import open_data_dir
 from store.gc import collect_garbage
 
@@ -75,6 +76,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     app.add_middleware(BodyLimits, max_json_bytes=settings.max_json_bytes, auth_on=settings.auth == "on")
     app.add_middleware(SecurityHeaders)
+    app.add_middleware(WakeWorkersOnAccept, state=app.state)  # state.wake_workers: set by `calsvc serve`
     app.include_router(health.router)
     app.include_router(docs.router)
     app.include_router(calibrations.router)

@@ -101,6 +101,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     from service.app import create_app
     from service.http_server import DrainingServer, header_timeout_protocol
+    from store.db import dialect_of
     from worker.supervisor import Supervisor
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s serve[%(process)d] %(levelname)s %(message)s")
@@ -108,6 +109,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
     s = s.model_copy(update={"require_workers": s.workers > 0})
     app = create_app(s)  # migrates before any worker starts
     sup = Supervisor(s.workers, _worker_options(s, parent_pid=os.getpid()))
+    if dialect_of(s.db_url) == "sqlite":  # PostgreSQL: procrastinate's LISTEN/NOTIFY wakes its workers
+        app.state.wake_workers = sup.wake  # a job accepted: its workers claim it now (service/worker_wakeup.py)
     # uvicorn re-raises SIGTERM after its graceful shutdown; with a Python
     # handler installed that no longer kills us before the workers are stopped.
     signal.signal(signal.SIGTERM, lambda signum, frame: None)

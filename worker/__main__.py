@@ -17,7 +17,14 @@ def run_worker(opts: WorkerOptions, *, concurrency: int = 1, max_jobs: int | Non
     from store.db import dialect_of
 
     if dialect_of(database_url(opts.data_dir)) == "postgresql":
+        import signal
+
+        from worker.options import WAKE_SIGNAL
         from worker.queue_worker import QueueWorker
+
+        # procrastinate hears of new jobs by LISTEN/NOTIFY; a wake signal (serve sends none on
+        # PostgreSQL) must not end the process, as its default action would
+        signal.signal(WAKE_SIGNAL, signal.SIG_IGN)
 
         return QueueWorker(opts, concurrency=concurrency).run()
     from worker.loop import Worker

@@ -2,6 +2,9 @@
 
 SIGTERM / SIGINT: stop claiming; a job in progress is interrupted and given
 back to the queue (its attempt is not counted), so a restart picks it up.
+SIGUSR2 (`calsvc serve` sends it to its workers when it accepts a job):
+claim now instead of at the end of the idle wait; one arriving during a job
+makes the next idle wait return at once.
 A SIGKILLed worker loses its lease instead; any worker's reconciler then
 re-queues the job (``store.jobs.reconcile_expired``).
 """
@@ -23,7 +26,7 @@ from store.jobs import Claim, claim_job, reconcile_expired, release_job
 from store.workers import register_worker, worker_beat, worker_stopped
 from worker.jobs import run_claimed_job
 from worker.lease import LeaseKeeper
-from worker.options import WorkerOptions
+from worker.options import WAKE_SIGNAL, WorkerOptions
 from worker.watchdog import EXIT_STUCK, JobStopped, Watchdog, job_max_run_seconds
 
 log = logging.getLogger(__name__)
@@ -31,6 +34,12 @@ log = logging.getLogger(__name__)
 
 class Shutdown(BaseException):
     """Raised in the main thread by the signal handler to interrupt a job."""
+
+
+class _StopWhileIdle(Shutdown):
+    """Raised by the signal handler to end an idle wait at once (a Shutdown,
+    so even one raised outside the wait ends the loop, as a stop should)."""
+
 
 
 class Worker:
@@ -42,19 +51,44 @@ class Worker:
         self.id = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.stopping = threading.Event()
         self._in_job = False
+        self._wakeable = False  # WAKE_SIGNAL blocked and waited for in _idle
+        self._idle_waiting = False
         self.exit_code = 0
         self.conn, self.blobs = open_data_dir(options.data_dir)
         self.db_url = database_url(options.data_dir)
 
     def install_signal_handlers(self) -> None:
+        """SIGTERM / SIGINT stop; WAKE_SIGNAL wakes an idle wait. Call before
+        any thread starts: threads inherit the blocked WAKE_SIGNAL, so it stays
+        pending for the main thread's sigtimedwait (the no-op handler keeps a
+        stray delivery from killing the process)."""
         signal.signal(signal.SIGTERM, self._on_signal)
         signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(WAKE_SIGNAL, lambda signum, frame: None)
+        signal.pthread_sigmask(signal.SIG_BLOCK, {WAKE_SIGNAL})
+        self._wakeable = True
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         log.info("worker %s: signal %d, stopping", self.id, signum)
         self.stopping.set()
         if self._in_job:
             raise Shutdown()
+        if self._idle_waiting:
+            raise _StopWhileIdle()
+
+    def _idle(self, seconds: float) -> None:
+        """Wait ``seconds``, less if woken (WAKE_SIGNAL) or stopped."""
+        if not self._wakeable:
+            self.stopping.wait(seconds)
+            return
+        self._idle_waiting = True
+        try:
+            if not self.stopping.is_set():
+                signal.sigtimedwait({WAKE_SIGNAL}, seconds)
+        except _StopWhileIdle:
+            pass
+        finally:
+            self._idle_waiting = False
 
     def run(self, max_jobs: int | None = None) -> int:
         """Loop until stopped (or ``max_jobs`` jobs ran); returns jobs run."""
@@ -84,7 +118,7 @@ class Worker:
                     self.stopping.wait(self.options.poll_seconds)
                     continue
                 if claim is None:
-                    self.stopping.wait(self.options.poll_seconds)
+                    self._idle(self.options.poll_seconds)
                     continue
                 n += 1
                 try:

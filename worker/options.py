@@ -1,8 +1,12 @@
 """Worker settings (plain values, so worker/ does not depend on service/)."""
 from __future__ import annotations
 
+import signal
 from dataclasses import dataclass
 from pathlib import Path
+
+# `calsvc serve` sends this to its workers when it accepts a job (worker.loop: claim now)
+WAKE_SIGNAL = signal.SIGUSR2  # SIGUSR1 is the watchdog's stop signal (worker/watchdog.py)
 
 
 @dataclass(frozen=True)

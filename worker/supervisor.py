@@ -11,7 +11,7 @@ import threading
 import time
 from pathlib import Path
 
-from worker.options import WorkerOptions
+from worker.options import WAKE_SIGNAL, WorkerOptions
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +45,15 @@ class Supervisor:
                 self.procs[i] = self._spawn(i)
         self._thread = threading.Thread(target=self._watch, name="supervisor", daemon=True)
         self._thread.start()
+
+    def wake(self) -> None:
+        """Tell every live worker a job is waiting (worker.loop.WAKE_SIGNAL:
+        it claims now instead of after its idle wait)."""
+        for pid in self.pids():
+            try:
+                os.kill(pid, WAKE_SIGNAL)
+            except ProcessLookupError:  # exited since: the watcher restarts it
+                pass
 
     def pids(self) -> list[int]:
         with self._lock:
