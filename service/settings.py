@@ -49,7 +49,8 @@ class Settings(BaseSettings):
                                           "request's first byte) is answered 408 and closed (slow-header clients).")
     lease_seconds: float = Field(30.0, gt=0,
                                  description="Job lease; a worker silent this long loses its job to the reconciler.")
-    poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty.")
+    poll_seconds: float = Field(0.5, gt=0, description="Worker sleep between claims when the queue is empty "
+                                "(a worker of `calsvc serve` is woken at once when the server accepts a job).")
     max_attempts: int = Field(3, ge=1, description="Claims of a job before it fails with worker_lost.")
     sse_poll_seconds: float = Field(0.25, gt=0, description="How often the events stream checks the job.")
     sse_keepalive_seconds: float = Field(15.0, gt=0, description="Keep-alive comment interval of the events stream.")
