@@ -62,8 +62,8 @@ _FILE_SECONDS: dict[str, float] = {}
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     # setup + call + teardown of every test, summed per file (module fixtures land on the file's first test)
-    _FILE_SECONDS[report.nodeid.split("::", 1)[0]] = _FILE_SECONDS.get(report.nodeid.split("::", 1)[0], 0.0) + \
-        report.duration
+    f = report.nodeid.split("::", 1)[0]
+    _FILE_SECONDS[f] = _FILE_SECONDS.get(f, 0.0) + report.duration
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:

@@ -36,12 +36,6 @@ class Shutdown(BaseException):
     """Raised in the main thread by the signal handler to interrupt a job."""
 
 
-class _StopWhileIdle(Shutdown):
-    """Raised by the signal handler to end an idle wait at once (a Shutdown,
-    so even one raised outside the wait ends the loop, as a stop should)."""
-
-
-
 class Worker:
     def __init__(self, options: WorkerOptions) -> None:
         self.options = options
@@ -71,13 +65,12 @@ class Worker:
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         log.info("worker %s: signal %d, stopping", self.id, signum)
         self.stopping.set()
-        if self._in_job:
+        if self._in_job or self._idle_waiting:  # idle: ends the wait (and the loop) at once
             raise Shutdown()
-        if self._idle_waiting:
-            raise _StopWhileIdle()
 
     def _idle(self, seconds: float) -> None:
-        """Wait ``seconds``, less if woken (WAKE_SIGNAL) or stopped."""
+        """Wait ``seconds``, less if woken (WAKE_SIGNAL); a stop raises Shutdown
+        out of the wait (run() ends on it, as during a job)."""
         if not self._wakeable:
             self.stopping.wait(seconds)
             return
@@ -85,8 +78,6 @@ class Worker:
         try:
             if not self.stopping.is_set():
                 signal.sigtimedwait({WAKE_SIGNAL}, seconds)
-        except _StopWhileIdle:
-            pass
         finally:
             self._idle_waiting = False
 

@@ -9,36 +9,18 @@ import subprocess
 import time
 from pathlib import Path
 
-from calib.config import CalibrationConfig
 from store import open_data_dir
 from store.db import dialect
-from store.jobs import NewInput, NewJob, create_job, get_job, progress_history
+from store.jobs import progress_history
 from store.results import count_results, get_result
 from tests.support.polling import wait_until
+from tests.support.store_jobs import job_row, make_image_job
 from worker.options import WorkerOptions
 from worker.supervisor import Supervisor
 
 REPO = Path(__file__).resolve().parents[2]
 CALSVC = REPO / ".venv" / "bin" / "calsvc"
 LEASE_S = 2.0
-
-
-def _make_job(data_dir: Path, datasets: Path, n_images: int, *, slow: bool = False, **config: object) -> str:
-    """A queued mono job of ``n_images`` real images. ``slow``: 1280x960 wide-angle
-    images whose detection alone takes ~0.1-0.8 s each on one thread, so the job
-    is still running seconds after its first image is detected."""
-    conn, blobs = open_data_dir(data_dir)
-    inputs = []
-    folder, pattern, board, (w, h) = (
-        ("udacity_gopro_wide_8x6", "GOPR*.jpg", "chessboard:8x6:0.025", (1280, 960)) if slow
-        else ("opencv_samples_stereo_9x6", "left*.jpg", "chessboard:9x6:0.025", (640, 480)))
-    for i, p in enumerate(sorted((datasets / folder).glob(pattern))[:n_images]):
-        data = p.read_bytes()
-        inputs.append(NewInput(0, i, "image", p.name, blobs.put_bytes(data), len(data), w, h))
-    cfg = CalibrationConfig(board=board, **config).model_dump(mode="json")
-    jid, _ = create_job(conn, NewJob(mode="mono", input_kind="images", config=cfg, inputs=inputs))
-    conn.close()
-    return jid
 
 
 def _worker(data_dir: Path, log: Path) -> subprocess.Popen:
@@ -49,19 +31,11 @@ def _worker(data_dir: Path, log: Path) -> subprocess.Popen:
                                 stderr=subprocess.STDOUT, env=env, cwd=log.parent)
 
 
-def _job(data_dir: Path, jid: str):
-    conn, _ = open_data_dir(data_dir, apply_migrations=False)
-    try:
-        return get_job(conn, jid)
-    finally:
-        conn.close()
-
-
 def _holder_pid(data_dir: Path, jid: str) -> int | None:
     """pid of the worker currently running ``jid`` mid-detection (the progress
     row of the detect stage written: its first write, or a later one; rows
     are throttled to one per 0.5 s within a stage)."""
-    job = _job(data_dir, jid)
+    job = job_row(data_dir, jid)
     if job.status == "running" and job.progress_stage == "detect":
         return int(job.worker_id.split(":")[1])
     return None
@@ -71,7 +45,7 @@ def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) 
     data = tmp_path / "data"
     # 30 1280x960 images (detection >= 1 s on one thread): 8 of the 640x480 ones were detected within
     # one poll with detector v4, 12 of these within the progress throttle with v5 (both seen on CI)
-    jid = _make_job(data, datasets, 30, slow=True)
+    jid = make_image_job(data, datasets, 30, slow=True)
     procs = [_worker(data, tmp_path / f"w{i}.log") for i in range(2)]
     try:
         victim = wait_until(lambda: _holder_pid(data, jid), 60, "the job to be mid-detection")
@@ -79,7 +53,7 @@ def test_sigkill_mid_job_completes_exactly_once(tmp_path: Path, datasets: Path) 
         assert victim in by_pid
         os.kill(victim, signal.SIGKILL)
         assert by_pid[victim].wait(timeout=10) == -signal.SIGKILL
-        job = wait_until(lambda: (j := _job(data, jid)).terminal and j, 120, "the job to finish")
+        job = wait_until(lambda: (j := job_row(data, jid)).terminal and j, 120, "the job to finish")
     finally:
         for p in procs:
             if p.poll() is None:
@@ -104,7 +78,7 @@ def test_sigterm_requeues_running_job(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
     # a job that runs for many seconds after its first detection (a small 640x480 job can end
     # before the signal is handled on an idle machine: seen on CI)
-    jid = _make_job(data, datasets, 30, slow=True)
+    jid = make_image_job(data, datasets, 30, slow=True)
     p = _worker(data, tmp_path / "w.log")
     try:
         wait_until(lambda: _holder_pid(data, jid), 60, "the job to be running")
@@ -115,7 +89,7 @@ def test_sigterm_requeues_running_job(tmp_path: Path, datasets: Path) -> None:
     finally:
         if p.poll() is None:
             p.kill()
-    job = _job(data, jid)
+    job = job_row(data, jid)
     assert job.status == "queued" and job.attempts == 0 and job.worker_id is None
     assert stop_s < 10
 
@@ -143,11 +117,11 @@ def test_timeout_gives_a_lone_calsvc_worker_a_fresh_process(tmp_path: Path, data
     procrastinate worker, with no supervisor above it, re-executes itself
     (same pid, a new process image) and runs the next job."""
     data = tmp_path / "data"
-    long = _make_job(data, datasets, 13, subset={"method": "exhaustive", "n_min": 3}, max_run_seconds=1)
+    long = make_image_job(data, datasets, 13, subset={"method": "exhaustive", "n_min": 3}, max_run_seconds=1)
     log = tmp_path / "w.log"
     p = _worker(data, log)
     try:
-        job = wait_until(lambda: (j := _job(data, long)).terminal and j, 120, "the long job to time out")
+        job = wait_until(lambda: (j := job_row(data, long)).terminal and j, 120, "the long job to time out")
         assert job.status == "failed" and job.error_code == "timeout", (job.error_code, job.error_message)
         conn, _ = open_data_dir(data, apply_migrations=False)
         try:
@@ -159,10 +133,10 @@ def test_timeout_gives_a_lone_calsvc_worker_a_fresh_process(tmp_path: Path, data
             return
         wait_until(lambda: log.read_text().count("Starting worker on queues") >= 2, 60, "the worker to re-execute")
         assert p.poll() is None, log.read_text()[-3000:]
-        nxt = _make_job(data, datasets, 5)
-        job = wait_until(lambda: (j := _job(data, nxt)).terminal and j, 120, "the next job")
+        nxt = make_image_job(data, datasets, 5)
+        job = wait_until(lambda: (j := job_row(data, nxt)).terminal and j, 120, "the next job")
         assert job.status == "succeeded", (job.error_code, job.error_message)
-        assert _job(data, long).attempts == 1  # the timed-out job was not run again after the restart
+        assert job_row(data, long).attempts == 1  # the timed-out job was not run again after the restart
     finally:
         if p.poll() is None:
             p.terminate()

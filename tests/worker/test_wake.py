@@ -15,7 +15,8 @@ from store.db import connect_data_dir
 from tests.support.http import image_files, left_images, submit, wait_done
 from tests.support.polling import wait_until
 from tests.support.servers import start_server, stop_server
-from tests.worker.test_kill import CALSVC, _job, _make_job
+from tests.support.store_jobs import job_row, make_image_job
+from tests.worker.test_kill import CALSVC
 from worker.options import WAKE_SIGNAL
 
 IDLE_S = 30.0  # far longer than any wait below: a claim within it is the wake's doing
@@ -58,25 +59,25 @@ def test_serve_wakes_its_idle_worker_on_submit(tmp_path: Path, datasets: Path) -
 
 def test_wake_signals_at_any_time_do_no_harm(tmp_path: Path, datasets: Path) -> None:
     data = tmp_path / "data"
-    first = _make_job(data, datasets, 30, slow=True)  # seconds of work: the signals land mid-job
+    first = make_image_job(data, datasets, 30, slow=True)  # seconds of work: the signals land mid-job
     env = {**os.environ, "CALSVC_LEASE_SECONDS": "5", "CALSVC_POLL_SECONDS": str(IDLE_S),
            "CALSVC_DETECT_THREADS": "1"}
     with open(tmp_path / "w.log", "ab") as out:
         p = subprocess.Popen([str(CALSVC), "worker", "--data-dir", str(data)], stdout=out,
                              stderr=subprocess.STDOUT, env=env, cwd=tmp_path)
     try:
-        wait_until(lambda: _job(data, first).status == "running", 60, "the first job running")
+        wait_until(lambda: job_row(data, first).status == "running", 60, "the first job running")
         for _ in range(20):
             os.kill(p.pid, WAKE_SIGNAL)
             time.sleep(0.01)
-        job = wait_until(lambda: (j := _job(data, first)).terminal and j, 120, "the first job to finish")
+        job = wait_until(lambda: (j := job_row(data, first)).terminal and j, 120, "the first job to finish")
         assert job.status == "succeeded", (job.error_code, job.error_message)
         # idle now (a 30 s wait); a second job, then one wake: it is claimed at once
-        second = _make_job(data, datasets, 4)
+        second = make_image_job(data, datasets, 4)
         time.sleep(0.5)
         t0 = time.monotonic()
         os.kill(p.pid, WAKE_SIGNAL)
-        job = wait_until(lambda: (j := _job(data, second)).terminal and j, IDLE_S - 5, "the second job")
+        job = wait_until(lambda: (j := job_row(data, second)).terminal and j, IDLE_S - 5, "the second job")
         assert job.status == "succeeded" and time.monotonic() - t0 < IDLE_S - 5
         assert p.poll() is None  # still running after 21 wake signals
         t0 = time.monotonic()
