@@ -10,7 +10,7 @@
 # process, the collection order kept: tests/conftest.py puts the longest files
 # first); default 2, 0 for one process. CALSVC_TEST_BACKENDS_AT_ONCE=0 runs
 # the two passes one after the other. Fresh clones, 2 cores (README): both
-# passes side by side in 2 processes each 6 min 50 s - 7 min 38 s for .ci/run, side by
+# passes side by side in 2 processes each 6 min 50 s - 7 min 46 s for .ci/run, side by
 # side in one process each 8 min 10 s, one after the other in one process
 # 12 min 13 s (the suite waits on processes as much as it computes).
 set -euo pipefail
