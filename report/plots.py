@@ -12,14 +12,33 @@ import base64
 import io
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.figure import Figure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# matplotlib is imported on the first figure (_load_matplotlib): importing it
+# costs ~0.3 s of CPU, which every worker process and API server paid at
+# start although most never draw (the report is rendered on its first GET)
+matplotlib: Any = None
+plt: Any = None
+
+
+def _load_matplotlib() -> None:
+    global matplotlib, plt
+    if plt is not None:
+        return
+    import matplotlib as mpl
+
+    mpl.use("Agg")
+    import matplotlib.colors
+    import matplotlib.patches
+    import matplotlib.pyplot as pyplot
+    import matplotlib.ticker  # the submodules the figures use: loaded here, once
+
+    matplotlib, plt = mpl, pyplot
 
 # one palette for the whole report (matches the CSS in templates/report.html)
 INK = "#1f2933"
@@ -46,6 +65,9 @@ def new_figure(width_in: float, height_in: float,
             margins_in: tuple[float, float, float, float] = (0.75, 0.15, 0.5, 0.3)) -> tuple[Figure, Any]:
     """A one-axes figure with fixed margins (left, right, bottom, top) in
     inches: matplotlib's automatic layouts cost more than the drawing."""
+    _load_matplotlib()
+    from matplotlib.figure import Figure
+
     with plt.rc_context(_RC):
         fig = Figure(figsize=(width_in, height_in))
         l, r, b, t = margins_in

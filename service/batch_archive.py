@@ -36,8 +36,8 @@ from typing import IO, Any
 from fastapi import Request
 from starlette.concurrency import run_in_threadpool
 
+from service.api_error import ApiError
 from service.auth import Principal, check_station_claim
-from service.errors import ApiError
 from service.settings import Settings
 from service.submit import camera_file_lists, check_images, parse_config, submit
 from service.upload import Upload, UploadedFile, receive_multipart, safe_name

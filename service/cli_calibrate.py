@@ -243,7 +243,7 @@ def _with_profile(args: argparse.Namespace, cfg: dict[str, Any]) -> dict[str, An
     """``cfg`` (the flags given) over the profile ``--profile`` names, read
     from the ``--data-dir`` database, exactly as the service resolves a job's
     config.profile (service.job_config). Raises UsageError."""
-    from service.errors import ApiError
+    from service.api_error import ApiError
     from service.job_config import apply_profile
     from store import connect, database_url, db_path
     from store.db import dialect_of

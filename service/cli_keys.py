@@ -77,7 +77,7 @@ def create_key_token(data_dir: Path | str, station: str | None, scopes: str = "s
 
 
 def _create(conn, args: argparse.Namespace) -> int:
-    from service.errors import ApiError
+    from service.api_error import ApiError
     from service.job_config import find_profile
     from store.keys import create_key
 

@@ -92,7 +92,7 @@ def _fail(message: str, code: int = 2) -> int:
 
 
 def _create(conn, args: argparse.Namespace) -> int:
-    from service.errors import ApiError
+    from service.api_error import ApiError
     from service.job_config import profile_view, save_profile
     from store.profiles import profile_versions
 

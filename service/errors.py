@@ -22,6 +22,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from service.api_error import ApiError
 from store.blobs import BlobCorrupt
 
 log = logging.getLogger(__name__)
@@ -44,16 +45,6 @@ class ErrorResponse(BaseModel):
     """Schema of every error answer (referenced in the OpenAPI document)."""
 
     error: ErrorBody
-
-
-class ApiError(Exception):
-    """Raise anywhere in a request to answer ``status`` in the error shape."""
-
-    def __init__(self, status: int, code: str, message: str, detail: Any = None,
-                 headers: dict[str, str] | None = None) -> None:
-        super().__init__(message)
-        self.status, self.code, self.message, self.detail = status, code, message, detail
-        self.headers = headers
 
 
 def _finite(value: Any) -> Any:

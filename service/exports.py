@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from calib.io import exports as calib_exports
-from service.errors import ApiError
+from service.api_error import ApiError
 
 YAML = "application/x-yaml"
 # format -> (media type, file extension)

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from calib.stereo.pairing import UnpairedImagesError, pair_files
-from service.errors import ApiError
+from service.api_error import ApiError
 from service.job_checks import check_job_config
 from service.job_config import apply_profile, validated_config
 from service.submit import check_images, check_roi_in_images

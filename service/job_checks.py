@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from calib.config import CalibrationConfig, check_degrees_of_freedom
 from calib.errors import ConfigError
-from service.errors import ApiError
+from service.api_error import ApiError
 
 
 def check_job_config(config: CalibrationConfig, n_views: int | None) -> None:

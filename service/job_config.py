@@ -18,7 +18,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from calib.config import CalibrationConfig
-from service.errors import ApiError
+from service.api_error import ApiError
 from service.presenters import iso
 from store.db import Conn
 from store.profiles import Profile, check_name, get_profile, parse_ref, profile_versions, put_profile

@@ -7,7 +7,7 @@ from typing import Any
 
 from fastapi import Depends, Request
 
-from service.errors import ApiError
+from service.api_error import ApiError
 
 _ALLOWED: dict[int, frozenset[str]] = {}
 

@@ -17,7 +17,7 @@ from calib.io.corners_vnl import CornersFileError, read_corners_vnl
 from calib.io.image_header import probe_header
 from calib.roi import check_roi_fits
 from calib.stereo.pairing import UnpairedImagesError, pair_files
-from service.errors import ApiError
+from service.api_error import ApiError
 from service.job_checks import check_job_config
 from service.job_config import config_object, resolve_config, validated_config
 from service.upload import Upload, UploadedFile, fsync_file

@@ -6,6 +6,7 @@ Real datasets are read from the setting CALSVC_DATASETS (default:
 from __future__ import annotations
 
 import os
+import resource
 import secrets
 from pathlib import Path
 
@@ -58,23 +59,56 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 _FILE_SECONDS: dict[str, float] = {}
+_FILE_CPU: dict[str, float] = {}
+_CPU_AT_SETUP = pytest.StashKey[float]()
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU of this process and of its reaped children (servers,
+    workers, CLI calls a test started and waited for), seconds."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    if os.environ.get("CALSVC_CPU_SELF_ONLY"):
+        return me.ru_utime + me.ru_stime
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    item.stash[_CPU_AT_SETUP] = _cpu_seconds()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    outcome = yield
+    if call.when == "teardown" and _CPU_AT_SETUP in item.stash:
+        # travels to the xdist controller with the report
+        outcome.get_result().user_properties.append(("cpu_s", _cpu_seconds() - item.stash[_CPU_AT_SETUP]))
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     # setup + call + teardown of every test, summed per file (module fixtures land on the file's first test)
     f = report.nodeid.split("::", 1)[0]
     _FILE_SECONDS[f] = _FILE_SECONDS.get(f, 0.0) + report.duration
+    for k, v in report.user_properties:
+        if k == "cpu_s":
+            _FILE_CPU[f] = _FILE_CPU.get(f, 0.0) + float(v)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
     """The 15 files that took longest (setup + call + teardown summed; with
-    xdist only the controller's view, which is the same sums)."""
+    xdist only the controller's view, which is the same sums), and the 15
+    that cost the most CPU (the suite is CPU-bound on 2 cores: README)."""
     if not _FILE_SECONDS:
         return
     total = sum(_FILE_SECONDS.values())
     terminalreporter.write_sep("=", f"slowest files ({total:.0f} s in all)")
     for f, sec in sorted(_FILE_SECONDS.items(), key=lambda kv: -kv[1])[:15]:
         terminalreporter.write_line(f"{sec:8.1f} s {100 * sec / total:5.1f} %  {f}")
+    if _FILE_CPU:
+        cpu = sum(_FILE_CPU.values())
+        terminalreporter.write_sep("=", f"files by CPU, test process + reaped children ({cpu:.0f} s in all)")
+        for f, sec in sorted(_FILE_CPU.items(), key=lambda kv: -kv[1])[:int(os.environ.get("CALSVC_TEST_CPU_TOP", 15))]:
+            terminalreporter.write_line(f"{sec:8.1f} s {100 * sec / cpu:5.1f} %  {f}")
 
 
 def pg_admin_connect():

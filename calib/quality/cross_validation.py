@@ -30,6 +30,7 @@ from typing import Any
 import mrcal
 import numpy as np
 
+from calib.quality.distributions import chi2_ppf
 from calib.quality.fit import fit_statistics, solution_free_parameters, solution_residuals
 from calib.quality.uncertainty import build_context, grid_points, projection_covariance, worst_direction_stdev
 from calib.quality.valid_region import MRCAL_DEFAULT_PARAMETERS, compute_valid_region, inside_region
@@ -92,7 +93,6 @@ def compare_halves(sol0: CameraSolution, sol1: CameraSolution, distance_m: float
                    confidence: float = 0.95, sigma_px: float | None = None) -> dict[str, Any]:
     """The cross_validation document (module docstring) of two solved halves
     (mrcal models with optimization_inputs)."""
-    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     oi0, oi1 = _optimization_inputs(sol0), _optimization_inputs(sol1)
     if sol0.model is None or sol1.model is None or oi0 is None or oi1 is None:
         return {"available": False, "reason": "the halves' solves keep no optimization inputs (mrcal backend needed)"}
@@ -102,7 +102,7 @@ def compare_halves(sol0: CameraSolution, sol1: CameraSolution, distance_m: float
     difflen, diff, q0, _rt10 = mrcal.projection_diff([m0, m1], gridn_width=GRID_WIDTH, gridn_height=ny,
                                                      distance=distance_m, use_uncertainties=True)
     q1 = q0 + diff
-    k = float(np.sqrt(stats.chi2.ppf(confidence, 2)))
+    k = float(np.sqrt(chi2_ppf(confidence, 2)))
     var = []
     for sol, oi, q in ((sol0, oi0, q0), (sol1, oi1, q1)):
         ctx = build_context(sol.model, oi)

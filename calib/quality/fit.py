@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from calib.quality.distributions import chi2_sf
 from calib.types import CameraSolution
 
 
@@ -35,7 +36,6 @@ class FitStats:
 def fit_statistics(residuals: np.ndarray, n_params: int, sigma_px: float | None = None) -> FitStats:
     """residuals: (M,) per-coordinate residuals in px (NaNs dropped);
     n_params: free parameters of the fit; sigma_px: prior, None to estimate."""
-    from scipy import stats  # imported where used: slow to import, and the API server never needs it
     r = np.asarray(residuals, float).ravel()
     r = r[np.isfinite(r)]
     m = int(r.size)
@@ -49,7 +49,7 @@ def fit_statistics(residuals: np.ndarray, n_params: int, sigma_px: float | None 
     else:
         sigma, source = float(sigma_px), "config"
     chi2 = rss / sigma**2
-    p = float(stats.chi2.sf(chi2, nu))
+    p = chi2_sf(chi2, nu)
     return FitStats(chi2, nu, chi2 / nu, p, sigma, source, rss, s2, m, int(n_params))
 
 

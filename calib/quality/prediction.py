@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from calib.quality.distributions import t_ppf
 from calib.quality.uncertainty import (
     UncertaintyContext,
     grid_points,
@@ -27,8 +28,7 @@ from calib.quality.uncertainty import (
 
 def student_beta(alpha: float, nu: int) -> float:
     """Two-sided Student-t quantile t_inv(1 - alpha/2, nu)."""
-    from scipy import stats  # imported where used: slow to import, and the API server never needs it
-    return float(stats.t.ppf(1.0 - alpha / 2.0, nu))
+    return t_ppf(1.0 - alpha / 2.0, nu)
 
 
 def prediction_surface(ctx: UncertaintyContext, s2_px2: float, nu: int, distance_m: float,

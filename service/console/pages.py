@@ -15,12 +15,12 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 
+from service.api_error import ApiError
 from service.auth import Principal
 from service.batches import BatchFilter, BatchRequest, batch_summary_item, batch_view, counts_for, start_rerun_batch
 from service.batches import visible_batch as visible_batch_of
 from service.console.session import clear_cookie, console_principal, session_id, set_cookie
 from service.console.svg import box_plots, time_series
-from service.errors import ApiError
 from service.fleet_views import drift_map, drift_of, fleet_stats, versions_of
 from service.report_links import report_secret, sign_report_token
 from service.routes.fleet import drift_cache

@@ -12,7 +12,7 @@ from fastapi import APIRouter
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse
 
-from service.errors import ApiError
+from service.api_error import ApiError
 
 DOCS = "/api/v1/docs"
 REDOC = "/api/v1/redoc"
