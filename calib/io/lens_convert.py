@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import mrcal
 import numpy as np
 
+from calib.least_squares import levenberg_marquardt
 from calib.mono.opencv_fisheye import kb_project
 
 MAX_THETA_DEG = 85.0
@@ -65,7 +66,6 @@ def fit_projection(
     """Fit ``target`` (an mrcal LENSMODEL_OPENCV* / LENSMODEL_PINHOLE name,
     or "OPENCV_FISHEYE" for Kannala-Brandt) to the source mrcal model's
     projection over the imager."""
-    from scipy.optimize import least_squares  # imported where used: scipy.optimize is slow to import
     q, v = _samples(src_lensmodel, np.asarray(src_intrinsics, float), imagersize)
     core = np.asarray(src_intrinsics[:4], dtype=float)
     if target == "OPENCV_FISHEYE":
@@ -74,7 +74,7 @@ def fit_projection(
         def f(x: np.ndarray) -> np.ndarray:
             return (kb_project(v, x) - q).ravel()
 
-        sol = least_squares(f, x0, method="lm", max_nfev=4000)
+        sol = levenberg_marquardt(f, x0, max_nfev=4000)
     else:
         keep = v[:, 2] > np.cos(np.radians(MAX_THETA_DEG))
         q, v = q[keep], v[keep]
@@ -88,7 +88,7 @@ def fit_projection(
             _, _, dq_di = mrcal.project(v, target, x, get_gradients=True)
             return dq_di.reshape(-1, x.size)
 
-        sol = least_squares(f, x0, jac=jac, method="lm", max_nfev=4000)
+        sol = levenberg_marquardt(f, x0, jac, max_nfev=4000)
     # the stated error is measured on a grid 2x denser than the fit's (the
     # refit can stray between the points it was fitted on, near the corners)
     qc, vc = _samples(src_lensmodel, np.asarray(src_intrinsics, float), imagersize, CHECK_DENSITY)
