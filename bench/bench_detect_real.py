@@ -228,7 +228,7 @@ def chessboard_variants(board: BoardSpec) -> dict[str, Detector]:
             return None
         c = find_classic(g, board, refine=False)
         if c is not None:
-            return canonical_order(refine_symmetric(g, c, board), board)
+            return canonical_order(refine_symmetric(g, c, board, alt_sigma_frac=None), board)
         for flags in (cv2.CALIB_CB_ACCURACY, _SB_LAST_RESORT_FLAGS):
             c = find_sb(g, board, flags)
             if c is not None:

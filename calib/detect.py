@@ -83,7 +83,7 @@ NOT_DETECTED = "board not detected"
 
 # Bump when the corners returned for the same image change: corner caches
 # (calib.testing.datasets) fold it into their keys.
-DETECTOR_VERSION = "5"
+DETECTOR_VERSION = "6"
 
 
 # ---------------------------------------------------------------- ordering
@@ -162,6 +162,18 @@ def _subpix(gray: np.ndarray, corners: np.ndarray, board: BoardSpec, max_win: in
 # sizes, blur, upsampling), a quadratic saddle-point fit and SB's refinement.
 SYM_HALF_FRAC = 0.5
 SYM_SIGMA_FRAC = 0.03
+# Then SYM_ALT_ITERS Gauss-Newton steps from that result on the image smoothed
+# by SYM_ALT_SIGMA_FRAC x the spacing instead, each corner keeping the result
+# whose variance estimate (the weighted residual sum times tr((J^T W J)^-1),
+# from the last system solved) is smaller: the photonvision lifecam images
+# want the larger smoothing, picam 640 and udacity the smaller; one global
+# sigma fits neither (docs/detection.md). The larger smoothing is filtered
+# from the smaller one, on a half-resolution copy when its sigma is at least
+# SYM_ALT_HALFRES_SIGMA_PX (the same figures; gloworm's refinement 3.6 ->
+# 1.7 ms).
+SYM_ALT_SIGMA_FRAC = 0.05
+SYM_ALT_ITERS = 1
+SYM_ALT_HALFRES_SIGMA_PX = 2.5
 SYM_SAMPLES = 15
 # a corner whose grid second difference exceeds SYM_CURV_REF x its spacing
 # (strong distortion or perspective) gets a window smaller in proportion,
@@ -249,6 +261,7 @@ def refine_symmetric(
     samples: int = SYM_SAMPLES,
     curv_ref: float | None = SYM_CURV_REF,
     curv_min_factor: float = SYM_CURV_MIN_FACTOR,
+    alt_sigma_frac: float | None = SYM_ALT_SIGMA_FRAC,
 ) -> np.ndarray:
     """Point-symmetry refinement of located chessboard corners (see above).
 
@@ -257,7 +270,10 @@ def refine_symmetric(
     (corners not seen) stay NaN, and a corner none of whose grid neighbours
     was seen is left as it is (no spacing to size its window). A corner's
     step is limited to half its window per iteration; corners whose system
-    is singular stay put. Returns (N, 2) float64.
+    is singular stay put. alt_sigma_frac (larger than sigma_frac): the
+    refinement continues from its result with this smoothing and each corner
+    keeps the one with the smaller variance estimate (None: sigma_frac's
+    only, detector v5's corners). Returns (N, 2) float64.
     """
     c = np.array(corners, dtype=np.float64).reshape(-1, 2)
     spacing = _local_spacing(c, board.rows, board.cols)
@@ -276,27 +292,35 @@ def refine_symmetric(
             half *= np.clip(curv_ref / q, curv_min_factor, 1.0)
     np.maximum(half, 2.0, out=half)
     s = np.sort(spacing)
-    sigma = max(0.5, sigma_frac * 0.5 * float(s[(n - 1) // 2] + s[n // 2]))  # the median
+    median = 0.5 * float(s[(n - 1) // 2] + s[n // 2])
+    sigma = max(0.5, sigma_frac * median)
+    alt = None if alt_sigma_frac is None else max(0.5, alt_sigma_frac * median)
+    p = _refine_symmetric_windows(gray, c if every else c[use], half, sigma, iters, samples, alt)
     if every:
-        return _refine_symmetric_windows(gray, c, half, sigma, iters, samples)
-    c[use] = _refine_symmetric_windows(gray, c[use], half, sigma, iters, samples)
+        return p
+    c[use] = p
     return c
 
 
 def _refine_symmetric_windows(
-    gray: np.ndarray, c: np.ndarray, half: np.ndarray, sigma: float, iters: int, samples: int
+    gray: np.ndarray, c: np.ndarray, half: np.ndarray, sigma: float, iters: int, samples: int,
+    alt_sigma: float | None = None,
 ) -> np.ndarray:
     """refine_symmetric's iterations: (N, 2) corners, (N,) window half-sizes
-    (px), the smoothing sigma (px). Returns (N, 2) float64."""
+    (px), the smoothing sigma (px); with alt_sigma (px), then SYM_ALT_ITERS
+    iterations from the result on the image smoothed by alt_sigma instead,
+    each corner keeping the result with the smaller variance estimate (from
+    the last system solved, up to a common factor: r^T W r
+    tr((J^T W J)^-1)). Returns (N, 2) float64."""
     h, w = gray.shape
     pad = int(np.ceil(half.max())) + 3
     x0 = max(int(np.floor(c[:, 0].min())) - pad, 0)
     y0 = max(int(np.floor(c[:, 1].min())) - pad, 0)
     x1 = min(int(np.ceil(c[:, 0].max())) + pad + 1, w)
     y1 = min(int(np.ceil(c[:, 1].max())) + pad + 1, h)
-    ksize = 2 * int(np.ceil(3 * sigma)) + 1  # +-3 sigma (OpenCV's default for float images: +-4)
-    # GaussianBlur's kernel, filtering the uint8 pixels straight into float32
-    kernel = cv2.getGaussianKernel(ksize, sigma, cv2.CV_32F)
+    # GaussianBlur's kernel (+-3 sigma; OpenCV's default for float images:
+    # +-4), filtering the uint8 pixels straight into float32
+    kernel = cv2.getGaussianKernel(2 * int(np.ceil(3 * sigma)) + 1, sigma, cv2.CV_32F)
     img = cv2.sepFilter2D(gray[y0:y1, x0:x1], cv2.CV_32F, kernel, kernel)
     if samples not in _SYM_LAYOUTS:
         _SYM_LAYOUTS[samples] = _sym_layout(samples)
@@ -310,27 +334,58 @@ def _refine_symmetric_windows(
     loc = c - (x0, y0)
     limit = 0.5 * half[:, None]
     f = np.empty((c.shape[0], 3, k))
-    for _ in range(iters):
-        lf = loc.astype(np.float32)
-        v = cv2.remap(img, dx + lf[:, 0:1], dy + lf[:, 1:2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        # pair differences (I at +u minus I at -u) of the 5 sample sets, then
-        # the Jacobian's rows d/dx, d/dy (central differences) and the residual
-        v = v.reshape(-1, 5, 2, k)
-        d = v[:, :, 0] - v[:, :, 1]  # (N, 5, K)
-        np.subtract(d[:, 1::2], d[:, 2::2], out=f[:, :2])
-        f[:, 2] = d[:, 0]
-        m = np.matmul(f * wt, f.transpose(0, 2, 1))  # (N, 3, 3): J^T W J | J^T W r
-        a00, a01, a11 = m[:, 0, 0], m[:, 0, 1], m[:, 1, 1]
-        g0, g1 = m[:, 0, 2], m[:, 1, 2]
-        det = a00 * a11 - a01 * a01
-        ok = det > 1e-9 * (a00 + a11) ** 2
-        det = np.where(ok, det, 1.0)
-        step = np.stack([a01 * g1 - a11 * g0, a01 * g0 - a00 * g1], axis=1) / det[:, None]
-        step = np.clip(step, -limit, limit) * ok[:, None]
-        loc += step
-        if float(np.abs(step).max(initial=0.0)) < SYM_TOL_PX:
-            break
-    return loc + (x0, y0)
+    best = var = None
+    half_res = False
+    for run_iters in (iters,) if alt_sigma is None else (iters, SYM_ALT_ITERS):
+        if best is not None:
+            # the larger smoothing from the smaller (a Gaussian of both
+            # sigmas' quadratic difference), started from the first result
+            assert alt_sigma is not None
+            if alt_sigma >= SYM_ALT_HALFRES_SIGMA_PX:
+                # a smooth image: on a copy of half the resolution (its 2x2
+                # means add a variance of 1/4 px^2), ~4x cheaper to filter
+                hh, ww = img.shape[0] // 2 * 2, img.shape[1] // 2 * 2
+                img = cv2.resize(img[:hh, :ww], (ww // 2, hh // 2), interpolation=cv2.INTER_AREA)
+                half_res = True
+                extra = 0.5 * float(np.sqrt(max(alt_sigma**2 - sigma**2 - 0.25, 0.04)))
+            else:
+                extra = float(np.sqrt(max(alt_sigma**2 - sigma**2, 0.01)))
+            kernel = cv2.getGaussianKernel(2 * int(np.ceil(3 * extra)) + 1, extra, cv2.CV_32F)
+            img = cv2.sepFilter2D(img, cv2.CV_32F, kernel, kernel)
+            loc = best.copy()
+        for _ in range(run_iters):
+            lf = loc.astype(np.float32)
+            mx, my = dx + lf[:, 0:1], dy + lf[:, 1:2]
+            if half_res:  # full-resolution x -> x / 2 - 1/4 on the half copy
+                mx, my = mx * 0.5 - 0.25, my * 0.5 - 0.25
+            v = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            # pair differences (I at +u minus I at -u) of the 5 sample sets, then
+            # the Jacobian's rows d/dx, d/dy (central differences) and the residual
+            v = v.reshape(-1, 5, 2, k)
+            d = v[:, :, 0] - v[:, :, 1]  # (N, 5, K)
+            np.subtract(d[:, 1::2], d[:, 2::2], out=f[:, :2])
+            f[:, 2] = d[:, 0]
+            m = np.matmul(f * wt, f.transpose(0, 2, 1))  # (N, 3, 3): J^T W J | J^T W r
+            a00, a01, a11 = m[:, 0, 0], m[:, 0, 1], m[:, 1, 1]
+            g0, g1 = m[:, 0, 2], m[:, 1, 2]
+            det = a00 * a11 - a01 * a01
+            ok = det > 1e-9 * (a00 + a11) ** 2
+            det = np.where(ok, det, 1.0)
+            step = np.stack([a01 * g1 - a11 * g0, a01 * g0 - a00 * g1], axis=1) / det[:, None]
+            step = np.clip(step, -limit, limit) * ok[:, None]
+            loc += step
+            if float(np.abs(step).max(initial=0.0)) < SYM_TOL_PX:
+                break
+        if alt_sigma is None:
+            return loc + (x0, y0)
+        run_var = np.where(ok, m[:, 2, 2] * (a00 + a11) / det, np.inf)
+        if best is None or var is None:
+            best, var = loc, run_var
+        else:
+            better = run_var < var
+            best[better] = loc[better]
+    assert best is not None
+    return best + (x0, y0)
 
 
 def find_sb(gray: np.ndarray, board: BoardSpec, flags: int = _SB_FLAGS) -> np.ndarray | None:

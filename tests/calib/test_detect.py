@@ -12,6 +12,8 @@ import pytest
 from calib.boards import parse_board
 from calib.detect import (
     NOT_DETECTED,
+    SYM_ALT_ITERS,
+    SYM_ALT_SIGMA_FRAC,
     canonical_order,
     detect_images,
     detect_view,
@@ -160,6 +162,24 @@ def test_refine_symmetric_recovers_perturbed_corners(rendered) -> None:
     got = refine_symmetric(img, start, BOARD)
     assert _rms(got, q) < 0.03
     assert np.abs(got - q).max() < 0.1
+
+
+def test_refine_symmetric_keeps_each_corners_lower_variance_smoothing(rendered) -> None:
+    """Each corner is the refinement with SYM_SIGMA_FRAC's smoothing or
+    SYM_ALT_ITERS steps from it with SYM_ALT_SIGMA_FRAC's (filtered
+    differently: within 0.02 px), whichever has the smaller variance
+    estimate; on this render some corners take each, and the choice is
+    closer to the truth than the first (0.0138 vs 0.0170 px RMS)."""
+    images, truth = rendered
+    img, q = images[3][1], truth[3]
+    start = q + np.random.default_rng(1).uniform(-1.0, 1.0, q.shape)
+    got = refine_symmetric(img, start, BOARD)
+    first = refine_symmetric(img, start, BOARD, alt_sigma_frac=None)
+    alt = refine_symmetric(img, first, BOARD, sigma_frac=SYM_ALT_SIGMA_FRAC, iters=SYM_ALT_ITERS, alt_sigma_frac=None)
+    d_first = np.linalg.norm(got - first, axis=1)
+    assert np.minimum(d_first, np.linalg.norm(got - alt, axis=1)).max() < 0.02
+    assert (d_first == 0).any() and (d_first > 0).any()
+    assert _rms(got, q) < _rms(first, q) < 0.03
 
 
 def test_detect_images_reasons_and_order(rendered) -> None:
