@@ -57,12 +57,13 @@ def calsvc(*args: str, cwd: Path, env: dict[str, str] | None = None, check: bool
 
 
 def create_key(data_dir: Path, scope: str = "admin", station: str | None = None) -> str:
-    """`calsvc keys create`; the token is the last line it prints."""
+    """A key's token, made in this process by the function `calsvc keys
+    create` runs (a CLI process per key cost ~0.5 s of CPU; the CLI itself
+    is tested in tests/hardening/test_auth.py and tests/service/test_profiles.py)."""
+    from service.cli_keys import create_key_token
+
     data_dir.mkdir(parents=True, exist_ok=True)
-    args = ["keys", "create", "--data-dir", str(data_dir), "--scope", scope]
-    if station is not None:
-        args += ["--station", station]
-    return calsvc(*args, cwd=data_dir.parent, timeout=60).stdout.strip().splitlines()[-1]
+    return create_key_token(data_dir, station, scope)
 
 
 def start_server(data_dir: Path, *, workers: int = 2, env_extra: dict[str, str] | None = None,
