@@ -59,7 +59,6 @@ def test_boofcv_circular_fisheye_splined_matches_reference(boofcv, datasets: Pat
     spl = calibrate_mrcal(obs, board, SPLINED, (640, 720))
     o8 = calibrate_mrcal(obs, board, "LENSMODEL_OPENCV8", (640, 720))
     assert spl.rms_px < 0.35
-    assert o8.rms_px > 3 * spl.rms_px  # the wrong model for this lens, measurably
     text = (datasets / "boofcv_fisheye_chessboard_4x6" / "fisheye.yaml").read_text()
     ref_doc = yaml.safe_load(text.split("\n", 1)[1] if text.startswith("%YAML") else text)
     p = ref_doc.get("pinhole", ref_doc)
@@ -72,11 +71,35 @@ def test_boofcv_circular_fisheye_splined_matches_reference(boofcv, datasets: Pat
     # the two calibrations' camera frames differ by a small rotation: align
     # it (as mrcal-show-projection-diff does) before comparing pixels
     q_ref = _mei_project(v, ref)
-    v_ours = mrcal.unproject(q_ref, *spl.model.intrinsics(), normalize=True)
-    R = mrcal.align_procrustes_vectors_R01(v_ours, v)
-    q_ours = mrcal.project(v @ R.T, *spl.model.intrinsics())
-    err = np.linalg.norm(q_ours - q_ref, axis=1)
+
+    def against_reference(model: mrcal.cameramodel) -> np.ndarray:
+        v_ours = mrcal.unproject(q_ref, *model.intrinsics(), normalize=True)
+        ok = np.isfinite(v_ours).all(axis=1)
+        R = mrcal.align_procrustes_vectors_R01(v_ours[ok], v[ok])
+        with np.errstate(all="ignore"):
+            e = np.linalg.norm(mrcal.project(v @ R.T, *model.intrinsics()) - q_ref, axis=1)
+        return np.where(np.isfinite(e), e, np.inf)
+
+    err = against_reference(spl.model)
     assert np.median(err) < 2.0 and err.max() < 6.0, (np.median(err), err.max())
+    # OPENCV8 is the wrong model for this lens, measurably: its RMS on the
+    # corners is no guide (its solve on this set swings between 0.26 and 3.3 px
+    # for 1e-5 px corner changes: docs/detection.md), its projection away from
+    # the corners is
+    err8 = against_reference(o8.model)
+    print(f"\nagainst BoofCV's model, rays <= 80 deg: splined median {np.median(err):.2f} max {err.max():.2f} px; "
+          f"OPENCV8 median {np.median(err8):.2f} max {err8.max():.2f} px (corner RMS {spl.rms_px:.3f} / {o8.rms_px:.3f})")
+    wide = np.array([[np.sin(a) * np.cos(b), np.sin(a) * np.sin(b), np.cos(a)]
+                     for a in np.radians([92.0, 95.0]) for b in np.linspace(0, 2 * np.pi, 8, endpoint=False)])
+    with np.errstate(all="ignore"):
+        q_spl, q_o8 = (mrcal.project(wide, *m.intrinsics()) for m in (spl.model, o8.model))
+    print("rays 92-95 deg off-axis: splined", np.round(q_spl[:3], 1).tolist(), "OPENCV8", np.round(q_o8[:3], 1).tolist())
+    # past 90 degrees (inside this lens's field of view) the x/z projection
+    # mirrors a ray to the other side of the principal point; the splined
+    # model keeps it on its own side
+    side_spl = np.sum((q_spl - spl.intrinsics[2:4]) * wide[:, :2], axis=1)
+    side_o8 = np.sum((q_o8 - o8.intrinsics[2:4]) * wide[:, :2], axis=1)
+    assert np.all(side_spl > 0) and np.all(side_o8 < 0), (side_spl, side_o8)
 
 
 @pytest.mark.slow
