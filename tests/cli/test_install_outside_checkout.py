@@ -30,6 +30,9 @@ def _uv() -> list[str]:
 def test_install_outside_checkout_then_migrate_serve_demo(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("VIRTUAL_ENV", "PYTHONPATH", "CALSVC_"))}
     env["UV_PYTHON_DOWNLOADS"] = "never"
+    # Python may cache the bytecode it compiles in the new venv (this machine kind sets
+    # PYTHONDONTWRITEBYTECODE=1: every process of this test compiled ~500 modules from source)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     venv, work = tmp_path / "venv", tmp_path / "site"
     work.mkdir()
     run = dict(env=env, capture_output=True, text=True, timeout=900)
