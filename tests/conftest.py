@@ -45,15 +45,19 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             keep.append(item)
     if drop:
         config.hook.pytest_deselected(items=drop)
+    # the longest files first, then the files that talk to a database (mostly
+    # waiting on the servers and workers they start: they overlap best with the
+    # other backend's pass, run beside this one by scripts/test.sh), then the
+    # in-process ones, which keep both cores busy at the end; within each group
     # files holding a slow test first (stable otherwise): under pytest-xdist
     # (CALSVC_TEST_PROCS in scripts/test.sh) a long test that starts last
     # would run alone at the end
     slow_files = {item.path for item in keep if item.get_closest_marker("slow")}
 
-    def order(item: pytest.Item) -> tuple[int, int]:
+    def order(item: pytest.Item) -> tuple[int, bool, bool]:
         rel = Path(str(item.path)).resolve().relative_to(tests_dir).as_posix()
         longest = LONGEST_FILES.index(rel) if rel in LONGEST_FILES else len(LONGEST_FILES)
-        return longest, item.path not in slow_files
+        return longest, item.get_closest_marker("db") is None, item.path not in slow_files
 
     items[:] = sorted(keep, key=order)
 
