@@ -10,9 +10,9 @@
 # process, the collection order kept: tests/conftest.py puts the longest files
 # first); default 2, 0 for one process. CALSVC_TEST_BACKENDS_AT_ONCE=0 runs
 # the two passes one after the other. Fresh clones, 2 cores (README): both
-# passes side by side in 2 processes each 6 min 50 s - 7 min 46 s for .ci/run, side by
-# side in one process each 8 min 10 s, one after the other in one process
-# 12 min 13 s (the suite waits on processes as much as it computes).
+# passes side by side in 2 processes each, the longer (SQLite) pass 5 min 56 s -
+# 6 min 29 s (.ci/run 6 min 19 s - 6 min 52 s); earlier code: side by side in one
+# process each 8 min 10 s, one after the other 12 min 13 s.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/bootstrap.sh --test

@@ -22,6 +22,17 @@ def _gamma_prefactor(a: float, x: float) -> float:
     return math.exp(a * math.log(x) - x - math.lgamma(a))
 
 
+def _lentz_step(a_n: float, b_n: float, c: float, d: float) -> tuple[float, float, float]:
+    """One step of the modified Lentz method for the continued fraction
+    b0 + a1 / (b1 + a2 / (b2 + ...)): (C_n, D_n, the factor C_n D_n)."""
+    d = b_n + a_n * d
+    d = _TINY if abs(d) < _TINY else d
+    c = b_n + a_n / c
+    c = _TINY if abs(c) < _TINY else c
+    d = 1.0 / d
+    return c, d, c * d
+
+
 def _gamma_p_series(a: float, x: float) -> float:
     """Regularised lower incomplete gamma P(a, x) by its series (x < a + 1)."""
     ap, term = a, 1.0 / a
@@ -42,14 +53,8 @@ def _gamma_q_fraction(a: float, x: float) -> float:
     d = 1.0 / b
     h = d
     for i in range(1, _MAX_ITER):
-        an = -i * (i - a)
         b += 2.0
-        d = an * d + b
-        d = _TINY if abs(d) < _TINY else d
-        c = b + an / c
-        c = _TINY if abs(c) < _TINY else c
-        d = 1.0 / d
-        delta = d * c
+        c, d, delta = _lentz_step(-i * (i - a), b, c, d)
         h *= delta
         if abs(delta - 1.0) < _EPS:
             break
@@ -99,20 +104,9 @@ def _beta_fraction(a: float, b: float, x: float) -> float:
     h = d
     for m in range(1, _MAX_ITER):
         m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = _TINY if abs(d) < _TINY else d
-        c = 1.0 + aa / c
-        c = _TINY if abs(c) < _TINY else c
-        d = 1.0 / d
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = _TINY if abs(d) < _TINY else d
-        c = 1.0 + aa / c
-        c = _TINY if abs(c) < _TINY else c
-        d = 1.0 / d
-        delta = d * c
+        c, d, delta = _lentz_step(m * (b - m) * x / ((qam + m2) * (a + m2)), 1.0, c, d)  # the even step
+        h *= delta
+        c, d, delta = _lentz_step(-(a + m) * (qab + m) * x / ((a + m2) * (qap + m2)), 1.0, c, d)  # the odd step
         h *= delta
         if abs(delta - 1.0) < _EPS:
             break
