@@ -185,6 +185,47 @@ def ray_grid(model: mrcal.cameramodel, step: int = 8) -> tuple[np.ndarray, np.nd
     return Wy @ a @ Wx.T, Wy @ b @ Wx.T
 
 
+BOX_PAD_PX = 8  # beyond the outline's box the anti-aliased edges are exactly 0 (they span +-0.5 px)
+GRAZING_COS = 0.35  # |cos| of the angle between a pixel's ray and the board's normal: 69.5 degrees
+
+
+def board_box(model: mrcal.cameramodel, board: BoardSpec, rt_cam_board: np.ndarray,
+               shape: tuple[int, ...], rays: tuple[np.ndarray, np.ndarray]) -> tuple[int, int, int, int] | None:
+    """(y0, y1, x0, x1) of the pixels the board (with its one-square white
+    border) can cover, from its outline projected (64 points per side) and
+    padded; None (render the whole frame) when part of the outline is behind
+    the camera, does not project or falls outside the frame, or when some
+    pixel sees the board's plane at a grazing angle (over GRAZING_COS: the
+    anti-aliasing, one pixel's footprint wide, then reaches far past the
+    board near the plane's horizon)."""
+    a, b = rays[0][::16, ::16], rays[1][::16, ::16]
+    n = mrcal.R_from_r(rt_cam_board[:3])[:, 2]
+    if np.min(np.abs(n[0] * a + n[1] * b + n[2]) / np.sqrt(a * a + b * b + 1.0)) < GRAZING_COS:
+        return None
+    sq = board.square_m
+    x0, x1, y0, y1 = -2 * sq, (board.cols + 1) * sq, -2 * sq, (board.rows + 1) * sq
+    t = np.linspace(0.0, 1.0, 64)
+    edge = [np.stack((x0 + (x1 - x0) * t, np.full_like(t, y)), -1) for y in (y0, y1)]
+    edge += [np.stack((np.full_like(t, x), y0 + (y1 - y0) * t), -1) for x in (x0, x1)]
+    outline = np.concatenate([np.concatenate((e, np.zeros((len(e), 1))), -1) for e in edge])
+    p = mrcal.transform_point_rt(rt_cam_board, outline)
+    if not np.all(p[:, 2] > 1e-6):
+        return None
+    with np.errstate(all="ignore"):
+        q = mrcal.project(p, *model.intrinsics())
+    if not np.all(np.isfinite(q)):
+        return None
+    h, w = shape
+    xa, xb = int(np.floor(q[:, 0].min())) - BOX_PAD_PX, int(np.ceil(q[:, 0].max())) + BOX_PAD_PX + 1
+    ya, yb = int(np.floor(q[:, 1].min())) - BOX_PAD_PX, int(np.ceil(q[:, 1].max())) + BOX_PAD_PX + 1
+    if xa < 0 or ya < 0 or xb > w or yb > h:
+        # a board crossing the frame's edge: rays near and past the edge may
+        # meet its plane where the lens polynomial folds, which the projected
+        # outline does not bound
+        return None
+    return ya, yb, xa, xb
+
+
 def _smooth_edge(d_px: np.ndarray) -> np.ndarray:
     """Fraction of a 1-px box on the positive side of an edge at signed
     distance d_px (px)."""
@@ -203,6 +244,7 @@ def render_view(
     dark: float = 35.0,
     light: float = 215.0,
     background: float = 90.0,
+    crop: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render a grey image of a flat chessboard seen by ``model``.
 
@@ -211,9 +253,19 @@ def render_view(
     The board has (cols+1) x (rows+1) squares and a one-square white border;
     edges are box-filter anti-aliased from the local board-to-pixel scale,
     then Gaussian-blurred (blur_sigma_px) with Gaussian noise (noise_grey).
+    crop: compute only the pixels of the board's bounding box (its outline
+    projected, +BOX_PAD_PX; the whole frame when the board is not wholly in
+    the frame); the result is the same, ~3x faster on the demo's images.
     Returns (uint8 (H, W) image, true inner-corner pixels (N, 2) canonical).
     """
     a, b = rays if rays is not None else ray_grid(model)
+    full_shape = a.shape
+    box = board_box(model, board, rt_cam_board, full_shape, (a, b)) if crop else None
+    if box is not None:
+        # every pixel outside the board's box is exactly the background: only
+        # the box is computed (the image is the same, bit for bit: tests)
+        ya, yb, xa, xb = box
+        a, b = a[ya:yb, xa:xb], b[ya:yb, xa:xb]
     R = mrcal.R_from_r(rt_cam_board[:3])
     t = rt_cam_board[3:]
     n = R[:, 2]
@@ -248,6 +300,10 @@ def render_view(
     board_val = in_sq * (dark + (light - dark) * checker) + (1 - in_sq) * light
     img = in_board * board_val + (1 - in_board) * background
     img[behind] = background
+    if box is not None:
+        whole = np.full(full_shape, background, dtype=img.dtype)
+        whole[ya:yb, xa:xb] = img
+        img = whole
     if blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma_px)
     rng = np.random.default_rng(seed)

@@ -5,7 +5,15 @@ import mrcal
 import numpy as np
 
 from calib.boards import parse_board
-from calib.testing.synthetic import board_poses, project_corners, render_view, synthetic_views, truth_model
+from calib.testing.synthetic import (
+    board_box,
+    board_poses,
+    project_corners,
+    ray_grid,
+    render_view,
+    synthetic_views,
+    truth_model,
+)
 
 BOARD = parse_board("chessboard:7x5:0.05")
 SIZE = (800, 600)
@@ -58,3 +66,25 @@ def test_render_puts_corners_at_their_projections() -> None:
         bl, br = img[yi + 3, xi - 3], img[yi + 3, xi + 3]
         assert abs(int(tl) - int(br)) < 30 and abs(int(tr) - int(bl)) < 30
         assert abs(int(tl) - int(tr)) > 120
+
+
+def test_cropped_render_is_the_whole_frame_render() -> None:
+    """render_view computes only the board's box when it can: the image is
+    the same, bit for bit, for ordinary poses and for poses crossing the
+    frame's edge or seen at grazing angles (where it renders the whole frame)."""
+    m = truth_model("LENSMODEL_OPENCV8", (640, 400))
+    rays = ray_grid(m)
+    rng = np.random.default_rng(5)
+    boxed = 0
+    for i, base in enumerate(board_poses(m, BOARD, 4, 1)):
+        for k in range(4):
+            rt = base.copy()
+            if k:  # shifted over the frame's edge, tilted hard
+                rt[3:] += rng.normal(0, 0.15, 3) * np.array([1, 1, 0.5])
+                rt[:3] += rng.normal(0, 0.5, 3)
+                rt[5] = max(rt[5], 0.05)
+            whole, q_whole = render_view(m, BOARD, rt, 7 + i, rays=rays, crop=False)
+            cropped, q = render_view(m, BOARD, rt, 7 + i, rays=rays)
+            assert np.array_equal(whole, cropped) and np.array_equal(q_whole, q, equal_nan=True), (i, k)
+            boxed += board_box(m, BOARD, rt, whole.shape, rays) is not None
+    assert boxed >= 2  # the box was taken (3 of these 16 poses: the others fall back)
