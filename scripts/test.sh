@@ -10,8 +10,8 @@
 # process, the collection order kept: tests/conftest.py puts the longest files
 # first); default 2, 0 for one process. CALSVC_TEST_BACKENDS_AT_ONCE=0 runs
 # the two passes one after the other. Fresh clones, 2 cores (README): both
-# passes side by side in 2 processes each, the longer (SQLite) pass 5 min 56 s -
-# 6 min 29 s (.ci/run 6 min 19 s - 6 min 52 s); earlier code: side by side in one
+# passes side by side in 2 processes each, the longer (SQLite) pass 5 min 54 s -
+# 5 min 58 s (.ci/run 6 min 17 s - 6 min 21 s); earlier code: side by side in one
 # process each 8 min 10 s, one after the other 12 min 13 s.
 set -euo pipefail
 cd "$(dirname "$0")/.."
