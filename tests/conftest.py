@@ -71,8 +71,6 @@ def _cpu_seconds() -> float:
     """User + system CPU of this process and of its reaped children (servers,
     workers, CLI calls a test started and waited for), seconds."""
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    if os.environ.get("CALSVC_CPU_SELF_ONLY"):
-        return me.ru_utime + me.ru_stime
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
@@ -111,7 +109,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
     if _FILE_CPU:
         cpu = sum(_FILE_CPU.values())
         terminalreporter.write_sep("=", f"files by CPU, test process + reaped children ({cpu:.0f} s in all)")
-        for f, sec in sorted(_FILE_CPU.items(), key=lambda kv: -kv[1])[:int(os.environ.get("CALSVC_TEST_CPU_TOP", 15))]:
+        for f, sec in sorted(_FILE_CPU.items(), key=lambda kv: -kv[1])[:15]:
             terminalreporter.write_line(f"{sec:8.1f} s {100 * sec / cpu:5.1f} %  {f}")
 
 
