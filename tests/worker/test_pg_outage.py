@@ -48,11 +48,21 @@ def _backends(name: str) -> int:
 
 
 def _cut(name: str) -> int:
-    """Refuse new connections to ``name`` and end every open one; how many were ended."""
+    """Refuse new connections to ``name`` and end every open one, waiting
+    for each to be gone (a terminated backend exits asynchronously, and one
+    that was starting up as the ALTER committed shows up a moment later: a
+    second sweep ends it); how many were ended."""
+    ended = 0
     with pg_admin_connect() as c:
         c.execute(f"ALTER DATABASE {name} ALLOW_CONNECTIONS false")
-        return sum(1 for r in c.execute("SELECT pg_terminate_backend(pid) FROM pg_stat_activity"
-                                        " WHERE datname = %s AND pid <> pg_backend_pid()", (name,)) if r[0])
+        for _ in range(3):
+            n = sum(1 for r in c.execute("SELECT pg_terminate_backend(pid, 5000) FROM pg_stat_activity"
+                                         " WHERE datname = %s AND pid <> pg_backend_pid()", (name,)) if r[0])
+            ended += n
+            if not n:
+                break
+            time.sleep(0.05)
+    return ended
 
 
 def _restore(name: str) -> None:
