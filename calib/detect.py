@@ -334,58 +334,62 @@ def _refine_symmetric_windows(
     loc = c - (x0, y0)
     limit = 0.5 * half[:, None]
     f = np.empty((c.shape[0], 3, k))
-    best = var = None
-    half_res = False
-    for run_iters in (iters,) if alt_sigma is None else (iters, SYM_ALT_ITERS):
-        if best is not None:
-            # the larger smoothing from the smaller (a Gaussian of both
-            # sigmas' quadratic difference), started from the first result
-            assert alt_sigma is not None
-            if alt_sigma >= SYM_ALT_HALFRES_SIGMA_PX:
-                # a smooth image: on a copy of half the resolution (its 2x2
-                # means add a variance of 1/4 px^2), ~4x cheaper to filter
-                hh, ww = img.shape[0] // 2 * 2, img.shape[1] // 2 * 2
-                img = cv2.resize(img[:hh, :ww], (ww // 2, hh // 2), interpolation=cv2.INTER_AREA)
-                half_res = True
-                extra = 0.5 * float(np.sqrt(max(alt_sigma**2 - sigma**2 - 0.25, 0.04)))
-            else:
-                extra = float(np.sqrt(max(alt_sigma**2 - sigma**2, 0.01)))
-            kernel = cv2.getGaussianKernel(2 * int(np.ceil(3 * extra)) + 1, extra, cv2.CV_32F)
-            img = cv2.sepFilter2D(img, cv2.CV_32F, kernel, kernel)
-            loc = best.copy()
-        for _ in range(run_iters):
-            lf = loc.astype(np.float32)
-            mx, my = dx + lf[:, 0:1], dy + lf[:, 1:2]
-            if half_res:  # full-resolution x -> x / 2 - 1/4 on the half copy
-                mx, my = mx * 0.5 - 0.25, my * 0.5 - 0.25
-            v = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            # pair differences (I at +u minus I at -u) of the 5 sample sets, then
-            # the Jacobian's rows d/dx, d/dy (central differences) and the residual
-            v = v.reshape(-1, 5, 2, k)
-            d = v[:, :, 0] - v[:, :, 1]  # (N, 5, K)
-            np.subtract(d[:, 1::2], d[:, 2::2], out=f[:, :2])
-            f[:, 2] = d[:, 0]
-            m = np.matmul(f * wt, f.transpose(0, 2, 1))  # (N, 3, 3): J^T W J | J^T W r
-            a00, a01, a11 = m[:, 0, 0], m[:, 0, 1], m[:, 1, 1]
-            g0, g1 = m[:, 0, 2], m[:, 1, 2]
-            det = a00 * a11 - a01 * a01
-            ok = det > 1e-9 * (a00 + a11) ** 2
-            det = np.where(ok, det, 1.0)
-            step = np.stack([a01 * g1 - a11 * g0, a01 * g0 - a00 * g1], axis=1) / det[:, None]
-            step = np.clip(step, -limit, limit) * ok[:, None]
-            loc += step
-            if float(np.abs(step).max(initial=0.0)) < SYM_TOL_PX:
-                break
-        if alt_sigma is None:
-            return loc + (x0, y0)
-        run_var = np.where(ok, m[:, 2, 2] * (a00 + a11) / det, np.inf)
-        if best is None or var is None:
-            best, var = loc, run_var
-        else:
-            better = run_var < var
-            best[better] = loc[better]
-    assert best is not None
-    return best + (x0, y0)
+    loc, var = _symmetry_steps(img, loc, dx, dy, wt, limit, f, iters, half_res=False)
+    if alt_sigma is None:
+        return loc + (x0, y0)
+    # the larger smoothing from the smaller (a Gaussian of both sigmas'
+    # quadratic difference), started from the first result
+    half_res = alt_sigma >= SYM_ALT_HALFRES_SIGMA_PX
+    if half_res:
+        # a smooth image: on a copy of half the resolution (its 2x2 means add
+        # a variance of 1/4 px^2), ~4x cheaper to filter
+        hh, ww = img.shape[0] // 2 * 2, img.shape[1] // 2 * 2
+        img = cv2.resize(img[:hh, :ww], (ww // 2, hh // 2), interpolation=cv2.INTER_AREA)
+        extra = 0.5 * float(np.sqrt(max(alt_sigma**2 - sigma**2 - 0.25, 0.04)))
+    else:
+        extra = float(np.sqrt(max(alt_sigma**2 - sigma**2, 0.01)))
+    kernel = cv2.getGaussianKernel(2 * int(np.ceil(3 * extra)) + 1, extra, cv2.CV_32F)
+    img = cv2.sepFilter2D(img, cv2.CV_32F, kernel, kernel)
+    alt, alt_var = _symmetry_steps(img, loc.copy(), dx, dy, wt, limit, f, SYM_ALT_ITERS, half_res=half_res)
+    better = alt_var < var
+    loc[better] = alt[better]
+    return loc + (x0, y0)
+
+
+def _symmetry_steps(img: np.ndarray, loc: np.ndarray, dx: np.ndarray, dy: np.ndarray, wt: np.ndarray,
+                    limit: np.ndarray, f: np.ndarray, iters: int, *, half_res: bool
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``iters`` Gauss-Newton steps of the point-symmetry fit on the
+    smoothed ``img`` (half_res: a copy of half the resolution) from ``loc``
+    (N, 2, moved in place), the sample offsets dx, dy (N, 10K), weights wt,
+    step limits (N, 1) and a scratch buffer f (N, 3, K). Returns (loc, the
+    variance estimate (N,) of the last system: r^T W r tr((J^T W J)^-1), up
+    to a common factor; inf where it is singular)."""
+    k = wt.size
+    for _ in range(iters):
+        lf = loc.astype(np.float32)
+        mx, my = dx + lf[:, 0:1], dy + lf[:, 1:2]
+        if half_res:  # full-resolution x -> x / 2 - 1/4 on the half copy
+            mx, my = mx * 0.5 - 0.25, my * 0.5 - 0.25
+        v = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        # pair differences (I at +u minus I at -u) of the 5 sample sets, then
+        # the Jacobian's rows d/dx, d/dy (central differences) and the residual
+        v = v.reshape(-1, 5, 2, k)
+        d = v[:, :, 0] - v[:, :, 1]  # (N, 5, K)
+        np.subtract(d[:, 1::2], d[:, 2::2], out=f[:, :2])
+        f[:, 2] = d[:, 0]
+        m = np.matmul(f * wt, f.transpose(0, 2, 1))  # (N, 3, 3): J^T W J | J^T W r
+        a00, a01, a11 = m[:, 0, 0], m[:, 0, 1], m[:, 1, 1]
+        g0, g1 = m[:, 0, 2], m[:, 1, 2]
+        det = a00 * a11 - a01 * a01
+        ok = det > 1e-9 * (a00 + a11) ** 2
+        det = np.where(ok, det, 1.0)
+        step = np.stack([a01 * g1 - a11 * g0, a01 * g0 - a00 * g1], axis=1) / det[:, None]
+        step = np.clip(step, -limit, limit) * ok[:, None]
+        loc += step
+        if float(np.abs(step).max(initial=0.0)) < SYM_TOL_PX:
+            break
+    return loc, np.where(ok, m[:, 2, 2] * (a00 + a11) / det, np.inf)
 
 
 def find_sb(gray: np.ndarray, board: BoardSpec, flags: int = _SB_FLAGS) -> np.ndarray | None:

@@ -62,12 +62,12 @@ def levenberg_marquardt(fun: Residuals, x0: np.ndarray, jac: Callable[[np.ndarra
             try:
                 step = np.linalg.solve(A + lam * np.diag(d), -g)
             except np.linalg.LinAlgError:
-                lam *= 10.0
-                continue
-            xn = x + step
-            rn = fun(xn)
-            nfev += 1
-            cn = 0.5 * float(rn @ rn) if np.all(np.isfinite(rn)) else np.inf
+                cn = np.inf  # a singular system: damp more, as for a rejected step
+            else:
+                xn = x + step
+                rn = fun(xn)
+                nfev += 1
+                cn = 0.5 * float(rn @ rn) if np.all(np.isfinite(rn)) else np.inf
             if cn < cost:
                 small_step = np.linalg.norm(step) <= xtol * (np.linalg.norm(x) + xtol)
                 small_gain = cost - cn <= ftol * cost
